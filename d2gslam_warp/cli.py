@@ -1,0 +1,150 @@
+"""The ``d2gslam`` command: generate data, run the system, evaluate trajectories, a demo.
+
+Every user error (missing file, bad config key, bad value) ends the command with one line
+``d2gslam: error: <message>`` on stderr and exit status 2.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from d2gslam_warp.errors import InputError
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"d2gslam: error: {message} (see '{self.prog} --help')\n")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"WxH"`` -> (W, H)."""
+    w, sep, h = text.lower().partition("x")
+    if not sep or not w.isdigit() or not h.isdigit():
+        raise InputError(f"--size: expected WxH such as 320x240, got {text!r}")
+    return int(w), int(h)
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from d2gslam_warp.data.synthetic import generate_insert, generate_synthetic
+
+    if args.kind == "synthetic":
+        width, height = parse_size(args.size)
+        frames = 60 if args.frames is None else args.frames
+        out = generate_synthetic(args.out, width=width, height=height, frames=frames, seed=args.seed,
+                                 depth_noise=args.depth_noise, hole_fraction=args.holes,
+                                 progress=not args.quiet)
+    else:
+        if args.src is None:
+            raise InputError("generate insert: --src TUM_DIR is required")
+        out = generate_insert(args.src, args.out, seed=args.seed, max_frames=args.frames,
+                              progress=not args.quiet)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from d2gslam_warp.eval.trajectory import evaluate_files
+
+    result = evaluate_files(args.traj, args.gt, max_dt=args.max_dt, alignment=args.alignment)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def run_overrides(args: argparse.Namespace) -> list[str]:
+    """The ``--set`` assignments implied by the shortcut flags, then the explicit ones."""
+    shortcuts = [("run.device", args.device), ("data.max_frames", args.max_frames),
+                 ("data.stride", args.stride), ("data.scale", args.scale)]
+    return [f"{key}={value}" for key, value in shortcuts if value is not None] + list(args.set)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from d2gslam_warp.config import load_config
+    from d2gslam_warp.run import run
+
+    config = load_config(args.config, run_overrides(args))
+    summary = run(config, args.data, args.out)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from d2gslam_warp.config import load_config
+    from d2gslam_warp.data.synthetic import generate_synthetic
+    from d2gslam_warp.run import check_output_dir, run
+
+    out = Path(args.out)
+    check_output_dir(out)
+    width, height = parse_size(args.size)
+    config = load_config(None, [f"run.device={args.device}"])
+    data_dir = generate_synthetic(out / "data", width=width, height=height, frames=args.frames, seed=args.seed,
+                                  progress=True)
+    summary = run(config, data_dir, out / "run")
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def build_parser() -> Parser:
+    parser = Parser(prog="d2gslam", description="D2GSLAM: dense RGB-D SLAM for dynamic scenes.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+
+    gen = sub.add_parser("generate", help="write a synthetic dynamic sequence, or insert movers into a TUM clip")
+    gen.add_argument("kind", choices=["synthetic", "insert"])
+    gen.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
+    gen.add_argument("--src", help="insert: the TUM folder to insert moving objects into")
+    gen.add_argument("--size", default="320x240", help="synthetic: image size WxH, 64x48 to 640x480")
+    gen.add_argument("--frames", type=int, default=None,
+                     help="number of frames (synthetic default 60; insert default: all of --src)")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--depth-noise", type=float, default=0.0,
+                     help="synthetic: depth noise std at 1 m, metres (grows with depth squared)")
+    gen.add_argument("--holes", type=float, default=0.0, help="synthetic: fraction of invalid depth pixels")
+    gen.add_argument("--quiet", action="store_true", help="no progress lines")
+    gen.set_defaults(func=cmd_generate)
+
+    ev = sub.add_parser("eval", help="ATE/RPE of an estimated trajectory against ground truth (JSON)")
+    ev.add_argument("--traj", required=True, help="estimated trajectory, TUM format")
+    ev.add_argument("--gt", required=True, help="ground-truth trajectory, TUM format")
+    ev.add_argument("--max-dt", type=float, default=0.02, help="timestamp matching tolerance, seconds")
+    ev.add_argument("--alignment", choices=["se3", "sim3", "none"], default="se3")
+    ev.set_defaults(func=cmd_eval)
+
+    run = sub.add_parser("run", help="run the system on an RGB-D folder")
+    run.add_argument("--config", required=True, help="YAML config (see configs/README.md)")
+    run.add_argument("--data", required=True, help="input folder (TUM layout)")
+    run.add_argument("--out", required=True, help="run directory to write")
+    run.add_argument("--device", help="shortcut for --set run.device=...")
+    run.add_argument("--max-frames", type=int, help="shortcut for --set data.max_frames=...")
+    run.add_argument("--stride", type=int, help="shortcut for --set data.stride=...")
+    run.add_argument("--scale", type=float, help="shortcut for --set data.scale=...")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config key, e.g. --set data.max_dt=0.03 (repeatable, applied last)")
+    run.set_defaults(func=cmd_run)
+
+    demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
+    demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")
+    demo.add_argument("--size", default="160x120")
+    demo.add_argument("--frames", type=int, default=48)
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--device", default="cpu")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``d2gslam`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"d2gslam: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("d2gslam: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

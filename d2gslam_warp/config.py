@@ -1,0 +1,280 @@
+"""Typed run configuration: nested dataclasses loaded from YAML with ``a.b=value`` overrides.
+
+Every field carries its documentation in ``metadata["help"]``; ``configs/README.md`` lists them
+all. Loading is strict: an unknown key, a value of the wrong type or a value out of range is an
+:class:`~d2gslam_warp.errors.InputError` naming the key (and the file it came from).
+"""
+
+import dataclasses
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from d2gslam_warp.errors import InputError
+
+
+def doc(help_text: str, default: Any = dataclasses.MISSING, **kwargs) -> Any:
+    """A dataclass field with a default and its documentation."""
+    if isinstance(default, (list, dict)):
+        raise TypeError("use default_factory for mutable defaults")
+    return field(default=default, metadata={"help": help_text}, **kwargs)
+
+
+@dataclass
+class DataConfig:
+    """How the input folder is read."""
+
+    format: Literal["tum", "bonn"] = doc(
+        "Folder layout and ground-truth convention: 'tum' (TUM RGB-D, also the synthetic "
+        "generator's output) or 'bonn' (Bonn RGB-D Dynamic: its camera and ground-truth correction).", "tum")
+    depth_scale: float = doc("Depth image units per metre (5000 for TUM and Bonn).", 5000.0)
+    max_dt: float = doc("Largest rgb/depth/mask timestamp difference accepted when associating, seconds.", 0.02)
+    gt_max_gap: float = doc("Largest gap between ground-truth samples interpolated across, seconds.", 0.1)
+    stride: int = doc("Use every stride-th frame.", 1)
+    max_frames: int | None = doc("Use at most this many frames after striding (null: all).", None)
+    scale: float = doc("Resize factor in (0, 1] for images and intrinsics (0.5 halves the resolution).", 1.0)
+
+
+@dataclass
+class CameraConfig:
+    """Camera intrinsics of the images on disk; leave all null to use the folder's intrinsics.json
+    or the published camera of a TUM (freiburg1/2/3) or Bonn folder."""
+
+    fx: float | None = doc("Focal length along x, pixels.", None)
+    fy: float | None = doc("Focal length along y, pixels.", None)
+    cx: float | None = doc("Principal point x, pixels (pixel centres at integers).", None)
+    cy: float | None = doc("Principal point y, pixels.", None)
+    width: int | None = doc("Image width, pixels.", None)
+    height: int | None = doc("Image height, pixels.", None)
+    distortion: list[float] = field(default_factory=list, metadata={
+        "help": "OpenCV distortion coefficients (k1, k2, p1, p2, k3) of the images, recorded only."})
+
+
+@dataclass
+class RunConfig:
+    """Where and how the run executes."""
+
+    device: str = doc("Compute device: 'cpu', 'cuda' or 'cuda:N'.", "cpu")
+    progress: bool = doc("Show progress lines on stderr.", True)
+
+
+@dataclass
+class Config:
+    """The complete configuration of a run; saved resolved as OUT/config.yaml."""
+
+    data: DataConfig = field(default_factory=DataConfig, metadata={"help": "Input reading."})
+    camera: CameraConfig = field(default_factory=CameraConfig, metadata={"help": "Camera intrinsics."})
+    run: RunConfig = field(default_factory=RunConfig, metadata={"help": "Execution."})
+
+
+def is_section(tp: Any) -> bool:
+    """True for nested config dataclasses."""
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def field_types(cls: type) -> dict[str, Any]:
+    """Resolved annotations of a config dataclass, keyed by field name."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+def check_value(value: Any, tp: Any, key: str) -> Any:
+    """Return ``value`` converted to type ``tp`` or raise InputError naming ``key``."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if value is None and type(None) in options:
+            return None
+        errors = []
+        for option in options:
+            if option is type(None):
+                continue
+            try:
+                return check_value(value, option, key)
+            except InputError as exc:
+                errors.append(str(exc))
+        raise InputError(errors[0] if errors else f"{key}: invalid value {value!r}")
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            raise InputError(f"{key}: must be one of {', '.join(map(repr, choices))}, got {value!r}")
+        return value
+    if origin is list:
+        (item_tp,) = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise InputError(f"{key}: expected a list, got {value!r}")
+        return [check_value(v, item_tp, f"{key}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise InputError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{key}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise InputError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {tp} for {key}")
+
+
+def build_section(cls: type, values: Any, prefix: str) -> Any:
+    """Instantiate config dataclass ``cls`` from a mapping, strictly."""
+    if values is None:
+        values = {}
+    if not isinstance(values, dict):
+        raise InputError(f"{prefix.rstrip('.') or 'config'}: expected a mapping of keys, got {values!r}")
+    types_ = field_types(cls)
+    kwargs = {}
+    for key, value in values.items():
+        dotted = f"{prefix}{key}"
+        if key not in types_:
+            raise InputError(f"{dotted}: unknown config key")
+        tp = types_[key]
+        kwargs[key] = build_section(tp, value, f"{dotted}.") if is_section(tp) else check_value(value, tp, dotted)
+    return cls(**kwargs)
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """Plain nested dict of a config (for YAML)."""
+    return dataclasses.asdict(config)
+
+
+def apply_override(tree: dict[str, Any], assignment: str) -> None:
+    """Apply one ``a.b=value`` override to a nested dict; the value is parsed as YAML."""
+    key, sep, raw = assignment.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise InputError(f"--set {assignment}: expected key=value, e.g. data.stride=2")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        raise InputError(f"{key}: cannot parse value {raw!r}") from None
+    node = tree
+    parts = key.split(".")
+    cls = Config
+    for depth, part in enumerate(parts):
+        types_ = field_types(cls)
+        dotted = ".".join(parts[: depth + 1])
+        if part not in types_:
+            raise InputError(f"{dotted}: unknown config key")
+        if depth == len(parts) - 1:
+            if is_section(types_[part]):
+                raise InputError(f"{dotted}: is a section; set one of its keys, e.g. {dotted}.<key>=value")
+            node[part] = check_value(value, types_[part], dotted)
+        else:
+            cls = types_[part]
+            if not is_section(cls):
+                raise InputError(f"{dotted}: is not a section")
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError(f"{dotted}: expected a mapping of keys")
+
+
+def validate(config: Config) -> Config:
+    """Check value ranges and cross-field rules; raise InputError naming the key."""
+    d = config.data
+    if d.stride < 1:
+        raise InputError(f"data.stride: must be >= 1, got {d.stride}")
+    if d.max_frames is not None and d.max_frames < 1:
+        raise InputError(f"data.max_frames: must be >= 1 or null, got {d.max_frames}")
+    if not 0.0 < d.scale <= 1.0:
+        raise InputError(f"data.scale: must be in (0, 1], got {d.scale}")
+    for key in ("depth_scale", "max_dt", "gt_max_gap"):
+        if not getattr(d, key) > 0:
+            raise InputError(f"data.{key}: must be positive, got {getattr(d, key)}")
+    cam = config.camera
+    pinhole = {k: getattr(cam, k) for k in ("fx", "fy", "cx", "cy", "width", "height")}
+    given = [k for k, v in pinhole.items() if v is not None]
+    if given and len(given) < len(pinhole):
+        missing = [k for k, v in pinhole.items() if v is None]
+        raise InputError(f"camera.{missing[0]}: must be set together with camera.{given[0]} "
+                         f"(set all of fx, fy, cx, cy, width, height or none)")
+    for key in ("fx", "fy", "width", "height"):
+        if pinhole[key] is not None and not pinhole[key] > 0:
+            raise InputError(f"camera.{key}: must be positive, got {pinhole[key]}")
+    device = config.run.device
+    if not (device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())):
+        raise InputError(f"run.device: must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")
+    return config
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
+    """Load a config file (None: the defaults), apply ``key=value`` overrides, validate.
+
+    Raises:
+        InputError: unreadable file, invalid YAML, unknown key, wrong type or out-of-range value;
+            messages name the file and the dotted key.
+    """
+    tree: dict[str, Any] = {}
+    source = "defaults"
+    if path is not None:
+        path = Path(path)
+        source = str(path)
+        if not path.is_file():
+            raise InputError(f"{path}: config file not found")
+        try:
+            loaded = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f":{mark.line + 1}" if mark is not None else ""
+            raise InputError(f"{path}{where}: invalid YAML") from None
+        if loaded is not None and not isinstance(loaded, dict):
+            raise InputError(f"{path}: expected a mapping of sections at the top level")
+        tree = loaded or {}
+    try:
+        config = build_section(Config, tree, "")
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    tree = config_to_dict(config)
+    for assignment in overrides:
+        try:
+            apply_override(tree, assignment)
+        except InputError as exc:
+            raise InputError(f"--set {exc}") from None
+    return validate(build_section(Config, tree, ""))
+
+
+def dump_config(config: Config) -> str:
+    """YAML text of a config, keys in declaration order."""
+    return yaml.safe_dump(config_to_dict(config), sort_keys=False)
+
+
+def config_reference() -> list[tuple[str, str, str, str]]:
+    """(dotted key, type, default, help) of every config key, in declaration order."""
+    rows = []
+
+    def walk(cls: type, prefix: str) -> None:
+        types_ = field_types(cls)
+        for f in dataclasses.fields(cls):
+            tp = types_[f.name]
+            if is_section(tp):
+                walk(tp, f"{prefix}{f.name}.")
+                continue
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            rows.append((f"{prefix}{f.name}", type_name(tp), json.dumps(default), f.metadata["help"]))
+
+    walk(Config, "")
+    return rows
+
+
+def type_name(tp: Any) -> str:
+    """Readable name of a config field type."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(c) for c in typing.get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " | ".join("null" if a is type(None) else type_name(a) for a in typing.get_args(tp))
+    if origin is list:
+        return f"list[{type_name(typing.get_args(tp)[0])}]"
+    return tp.__name__

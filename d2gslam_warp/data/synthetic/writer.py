@@ -1,0 +1,153 @@
+"""Writing a generated sequence in the TUM layout, all at once or not at all.
+
+A folder holds ``rgb/<ts>.png`` (8-bit colour), ``depth/<ts>.png`` (16-bit, metres * 5000, 0 =
+invalid), ``masks/<ts>.png`` (8-bit, 255 = a moving object is the nearest surface), the lists
+``rgb.txt``, ``depth.txt`` and ``masks.txt``, ``groundtruth.txt`` (camera-to-world at the frame
+timestamps), ``intrinsics.json``, ``objects.json`` and ``generator.json``. ``<ts>`` is the frame
+timestamp formatted ``%.6f``; the three images of a frame share it.
+"""
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.data.synthetic.scene import Mover
+from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
+
+DEPTH_SCALE = 5000.0
+"""Depth image units per metre."""
+LISTS = (("rgb", "color images"), ("depth", "depth maps"), ("masks", "motion masks"))
+
+
+@contextmanager
+def atomic_output(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """A temporary sibling folder that becomes ``out_dir`` when the block ends without error.
+
+    Missing parent folders are created. On any error the temporary folder and the parents
+    created here are removed, and an existing empty ``out_dir`` is left as it was.
+
+    Args:
+        out_dir: the folder to produce; it must not exist or be empty.
+
+    Yields:
+        The temporary folder to write into.
+
+    Raises:
+        InputError: ``out_dir`` is a file or a non-empty folder.
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(f"{out}: output folder exists and is not empty")
+    created = [p for p in out.parents if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        yield tmp
+        if out.exists():
+            out.rmdir()
+        os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for parent in created:
+            parent.rmdir()
+        raise
+
+
+def quantise_depth(depth: np.ndarray) -> np.ndarray:
+    """16-bit depth image of metric depth.
+
+    Args:
+        depth: [H, W] float64 metres; 0, negative, non-finite or beyond 65535 / DEPTH_SCALE
+            means invalid.
+
+    Returns:
+        [H, W] uint16 ``round(depth * DEPTH_SCALE)``, 0 where invalid.
+    """
+    finite = np.where(np.isfinite(depth), depth, 0.0)
+    units = np.rint(finite * DEPTH_SCALE)
+    return np.where((units > 0) & (units <= 65535), units, 0).astype(np.uint16)
+
+
+def write_image(path: Path, image: np.ndarray) -> None:
+    """Write a PNG with OpenCV; raise OSError naming ``path`` if that fails."""
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"{path}: could not write image")
+
+
+def objects_document(movers: tuple[Mover, ...], timestamps: np.ndarray,
+                     room: tuple[np.ndarray, np.ndarray] | None) -> dict:
+    """The content of objects.json (keys described in the package docstring).
+
+    Args:
+        movers: the objects, poses for every frame.
+        timestamps: [N] float64 frame timestamps, seconds.
+        room: ``(room_min, room_max)`` [3] world corners in metres, or None.
+    """
+    objects = []
+    for i, mover in enumerate(movers):
+        size = {"radius": mover.size[0]} if mover.shape == "sphere" else {"half_extents": list(mover.size)}
+        objects.append({"id": i + 1, "name": mover.name, "shape": mover.shape, **size, "motion": mover.motion,
+                        "moving": mover.moving.tolist(), "T_wo": mover.T_wo.tolist()})
+    room_doc = None if room is None else {"min": room[0].tolist(), "max": room[1].tolist()}
+    return {"frames": len(timestamps), "timestamps": [round(float(t), 6) for t in timestamps],
+            "room": room_doc, "objects": objects}
+
+
+class TumFolderWriter:
+    """Writes frames into a folder, then the lists and metadata.
+
+    Args:
+        root: an empty folder (normally the one given by :func:`atomic_output`).
+    """
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        for name, _ in LISTS:
+            (self.root / name).mkdir()
+        self.timestamps: list[float] = []
+
+    def add(self, timestamp: float, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray) -> None:
+        """Write one frame's three images.
+
+        Args:
+            timestamp: seconds; the file names are ``f"{timestamp:.6f}.png"``.
+            rgb: [H, W, 3] uint8 RGB (stored as BGR by OpenCV).
+            depth: [H, W] uint16 depth units (metres * DEPTH_SCALE), 0 = invalid.
+            mask: [H, W] bool, True where a moving object is the nearest surface.
+        """
+        name = f"{timestamp:.6f}.png"
+        write_image(self.root / "rgb" / name, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        write_image(self.root / "depth" / name, depth)
+        write_image(self.root / "masks" / name, np.where(mask, 255, 0).astype(np.uint8))
+        self.timestamps.append(timestamp)
+
+    def finish(self, T_wc: np.ndarray, intrinsics: Intrinsics, objects: dict, generator: dict) -> None:
+        """Write the lists, ``groundtruth.txt`` and the three JSON files.
+
+        Args:
+            T_wc: [N, 4, 4] float64 camera-to-world pose of every added frame.
+            intrinsics: camera of the images.
+            objects: content of objects.json.
+            generator: content of generator.json (generation parameters).
+        """
+        for name, title in LISTS:
+            lines = [f"# {title}", "# timestamp filename"]
+            lines += [f"{t:.6f} {name}/{t:.6f}.png" for t in self.timestamps]
+            write_text_atomic(self.root / f"{name}.txt", "\n".join(lines) + "\n")
+        write_tum_trajectory(self.root / "groundtruth.txt", np.asarray(self.timestamps), T_wc,
+                             header="ground truth trajectory (camera to world): timestamp tx ty tz qx qy qz qw")
+        camera = {"fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx, "cy": intrinsics.cy,
+                  "width": intrinsics.width, "height": intrinsics.height,
+                  "distortion": list(intrinsics.distortion)}
+        write_text_atomic(self.root / "intrinsics.json", json.dumps(camera, indent=1) + "\n")
+        write_text_atomic(self.root / "generator.json", json.dumps(generator, indent=1) + "\n")
+        write_text_atomic(self.root / "objects.json", json.dumps(objects) + "\n")

@@ -1,0 +1,1 @@
+"""Geometry on torch: rotations, rigid transforms, cameras, motion models."""

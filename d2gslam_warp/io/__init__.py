@@ -1,0 +1,1 @@
+"""File formats: trajectories, run directories, exports."""

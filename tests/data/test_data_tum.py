@@ -1,0 +1,111 @@
+"""TUM reader: association, ground-truth interpolation and depth units on the real fr1/xyz clip."""
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation, Slerp
+
+from d2gslam_warp.data.association import associate_timestamps
+from d2gslam_warp.data.tum import TUM_CAMERAS, open_tum_sequence, read_file_list
+from d2gslam_warp.errors import InputError
+
+
+def brute_force_association(t_a, t_b, max_dt):
+    """Reference: all pairs sorted by |dt|, accepted greedily, each index once."""
+    pairs = sorted((abs(a - b), i, j) for i, a in enumerate(t_a) for j, b in enumerate(t_b) if abs(a - b) <= max_dt)
+    used_a, used_b, out = set(), set(), []
+    for _, i, j in pairs:
+        if i not in used_a and j not in used_b:
+            used_a.add(i)
+            used_b.add(j)
+            out.append((i, j))
+    return sorted(out)
+
+
+def test_association_matches_brute_force_on_random_stamps():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        t_a = np.sort(rng.uniform(0, 2, 40))
+        t_b = np.sort(rng.uniform(0, 2, 35))
+        ia, ib = associate_timestamps(t_a, t_b, 0.03)
+        assert list(zip(ia.tolist(), ib.tolist())) == brute_force_association(t_a, t_b, 0.03)
+
+
+def test_real_clip_association(tum_clip):
+    seq = open_tum_sequence(tum_clip)
+    rgb_t, rgb_files = read_file_list(tum_clip / "rgb.txt")
+    depth_t, depth_files = read_file_list(tum_clip / "depth.txt")
+    expected = brute_force_association(rgb_t, depth_t, 0.02)
+    assert len(seq) == len(expected) > 30
+    for rec, (i, j) in zip(seq.records, expected):
+        assert rec.timestamp == rgb_t[i]
+        assert rec.rgb_path == rgb_files[i]
+        assert rec.depth_path == depth_files[j]
+    # The first pair of fr1/xyz as listed by the benchmark's associate.py.
+    assert seq.records[0].rgb_path.name == "1305031102.175304.png"
+    assert seq.records[0].depth_path.name == "1305031102.160407.png"
+
+
+def test_real_clip_groundtruth_interpolation_matches_scipy(tum_clip):
+    seq = open_tum_sequence(tum_clip)
+    gt = np.loadtxt(tum_clip / "groundtruth.txt", comments="#")
+    slerp = Slerp(gt[:, 0], Rotation.from_quat(gt[:, 4:8]))
+    stamps = seq.timestamps
+    R_ref = slerp(stamps).as_matrix()
+    t_ref = np.stack([np.interp(stamps, gt[:, 0], gt[:, c]) for c in (1, 2, 3)], axis=1)
+    poses = seq.gt_poses()
+    assert poses is not None
+    np.testing.assert_allclose(poses[:, :3, :3], R_ref, atol=1e-9)
+    np.testing.assert_allclose(poses[:, :3, 3], t_ref, atol=1e-9)
+    np.testing.assert_allclose(poses[:, 3], np.tile([0, 0, 0, 1.0], (len(seq), 1)))
+
+
+def test_real_clip_frame_content(tum_clip):
+    seq = open_tum_sequence(tum_clip)
+    assert seq.intrinsics == TUM_CAMERAS["freiburg1"]
+    frame = seq[5]
+    raw_depth = cv2.imread(str(seq.records[5].depth_path), cv2.IMREAD_UNCHANGED)
+    raw_rgb = cv2.imread(str(seq.records[5].rgb_path), cv2.IMREAD_COLOR)
+    assert frame.rgb.shape == (480, 640, 3) and frame.rgb.dtype == np.uint8
+    assert frame.depth.dtype == np.float32
+    np.testing.assert_array_equal(frame.depth, raw_depth.astype(np.float32) / 5000)
+    np.testing.assert_array_equal(frame.rgb, raw_rgb[..., ::-1])
+    assert 0.3 < np.median(frame.depth[frame.depth > 0]) < 3.0
+    assert frame.motion_mask_gt is None
+
+
+def test_real_clip_stride_max_frames_scale(tum_clip):
+    full = open_tum_sequence(tum_clip)
+    seq = open_tum_sequence(tum_clip, stride=3, max_frames=5, scale=0.25)
+    assert len(seq) == 5
+    np.testing.assert_array_equal(seq.timestamps, full.timestamps[::3][:5])
+    frame = seq[4]
+    assert frame.rgb.shape == (120, 160, 3) and frame.depth.shape == (120, 160)
+    k = seq.intrinsics
+    assert (k.width, k.height) == (160, 120)
+    assert k.fx == pytest.approx(517.3 / 4) and k.cx == pytest.approx((318.6 + 0.5) / 4 - 0.5)
+    # Nearest sampling: small pixel i takes the source pixel under its centre, 4 i + 1.5 -> 4 i + 2.
+    big = full[12].depth
+    np.testing.assert_array_equal(frame.depth, big[2::4, 2::4])
+
+
+def test_intrinsics_inferred_or_error(make_tum_folder):
+    plain = make_tum_folder("plain_sequence", intrinsics=False)
+    with pytest.raises(InputError, match="camera.fx"):
+        open_tum_sequence(plain)
+
+
+def test_rgb_depth_tolerance(make_tum_folder):
+    folder = make_tum_folder()
+    assert len(open_tum_sequence(folder, max_dt=0.01)) == 4
+    with pytest.raises(InputError, match="no depth timestamp"):
+        open_tum_sequence(folder, max_dt=0.001)
+
+
+def test_hand_made_folder_values(make_tum_folder):
+    seq = open_tum_sequence(make_tum_folder(frames=5))
+    for k, frame in enumerate(seq):
+        assert frame.rgb[0, 0].tolist() == [10 * k, 20, 30]
+        np.testing.assert_allclose(frame.depth, 1.0 + 0.1 * k, atol=1e-4)
+        # gt: x = 0.0025 * (120 (t - 1)) = 0.01 k at t = 1 + k/30
+        np.testing.assert_allclose(frame.T_wc_gt[:3, 3], [0.01 * k, 0, 0], atol=1e-6)

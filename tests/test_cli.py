@@ -1,0 +1,189 @@
+"""The d2gslam command: every bad input gives one line naming the file or key and exit status 2."""
+
+import contextlib
+import io
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from d2gslam_warp.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "configs" / "tum.yaml"
+
+
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def d2gslam(*args: str) -> Result:
+    """Run the command in this process (fast); exit status from main() or SystemExit."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code
+    return Result(code, out.getvalue(), err.getvalue())
+
+
+def assert_one_line_error(result: Result, *needles: str) -> None:
+    """Exit status 2, no traceback, and exactly one error line, the last one (progress lines may precede it)."""
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    errors = [line for line in lines if "error" in line]
+    assert errors == [lines[-1]], result.stderr
+    assert lines[-1].startswith("d2gslam: error: ")
+    for needle in needles:
+        assert needle in lines[-1], lines[-1]
+
+
+def test_console_script_exit_status(tmp_path):
+    """The installed entry point as a separate process: status 2 and one line on stderr."""
+    result = subprocess.run([sys.executable, "-m", "d2gslam_warp.cli", "eval", "--traj", tmp_path / "a.txt",
+                             "--gt", tmp_path / "b.txt"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [f"d2gslam: error: {tmp_path / 'a.txt'}: trajectory file not found"]
+
+
+def run_cmd(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return d2gslam("run", "--config", CONFIG, "--data", data, "--out", out, *extra)
+
+
+def test_run_writes_resolved_config(make_tum_folder, tmp_path):
+    out = tmp_path / "out"
+    result = run_cmd(make_tum_folder(), out, "--stride", "2", "--set", "data.max_dt=0.01")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["frames"] == 2 and summary["size"] == [64, 48] and summary["frames_with_gt_pose"] == 2
+    written = (out / "config.yaml").read_text()
+    assert "stride: 2" in written and "max_dt: 0.01" in written
+
+
+def test_missing_folder(tmp_path):
+    assert_one_line_error(run_cmd(tmp_path / "nope", tmp_path / "out"), "nope", "not found")
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_list_file(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    (folder / "depth.txt").unlink()
+    assert_one_line_error(run_cmd(folder, tmp_path / "out"), "depth.txt")
+    assert not (tmp_path / "out").exists()
+
+
+def test_listed_image_missing(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    victim = sorted((folder / "rgb").iterdir())[2]
+    victim.unlink()
+    assert_one_line_error(run_cmd(folder, tmp_path / "out"), victim.name, "not found")
+
+
+def test_listed_image_unreadable(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    victim = sorted((folder / "depth").iterdir())[3]
+    victim.write_bytes(b"not a png")
+    assert_one_line_error(run_cmd(folder, tmp_path / "out"), victim.name, "not a readable image")
+    assert not (tmp_path / "out").exists()
+
+
+def test_rgb_depth_size_mismatch(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    victim = sorted((folder / "depth").iterdir())[1]
+    cv2.imwrite(str(victim), np.zeros((24, 32), np.uint16))
+    assert_one_line_error(run_cmd(folder, tmp_path / "out"), victim.name, "32x24")
+
+
+def test_depth_not_16_bit(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    victim = sorted((folder / "depth").iterdir())[0]
+    cv2.imwrite(str(victim), np.zeros((48, 64), np.uint8))
+    assert_one_line_error(run_cmd(folder, tmp_path / "out"), victim.name, "16-bit")
+
+
+def test_empty_sequence(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    (folder / "rgb.txt").write_text("# nothing here\n")
+    assert_one_line_error(run_cmd(folder, tmp_path / "out"), "rgb.txt", "lists no images")
+
+
+def test_non_positive_intrinsics(make_tum_folder, tmp_path):
+    folder = make_tum_folder(intrinsics=False)
+    result = run_cmd(folder, tmp_path / "out", "--set", "camera.fx=0", "--set", "camera.fy=50", "--set",
+                     "camera.cx=32", "--set", "camera.cy=24", "--set", "camera.width=64", "--set", "camera.height=48")
+    assert_one_line_error(result, "camera.fx")
+    bad_json = make_tum_folder("other")
+    (bad_json / "intrinsics.json").write_text(json.dumps({"fx": -1, "fy": 5, "cx": 1, "cy": 1, "width": 64,
+                                                          "height": 48}))
+    assert_one_line_error(run_cmd(bad_json, tmp_path / "out"), "fx")
+
+
+def test_unknown_config_key(make_tum_folder, tmp_path):
+    folder = make_tum_folder()
+    assert_one_line_error(run_cmd(folder, tmp_path / "out", "--set", "data.sride=2"), "data.sride")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tracking:\n  iterations: 3\n")
+    result = d2gslam("run", "--config", bad, "--data", folder, "--out", tmp_path / "out")
+    assert_one_line_error(result, str(bad), "tracking")
+
+
+def test_cuda_requested_without_cuda(make_tum_folder, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA; the error path is for CPU-only machines")
+    assert_one_line_error(run_cmd(make_tum_folder(), tmp_path / "out", "--device", "cuda:0"), "run.device")
+
+
+def test_existing_output_is_kept(make_tum_folder, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    assert_one_line_error(run_cmd(make_tum_folder(), out), str(out), "not empty")
+    assert (out / "precious.txt").read_text() == "keep me"
+    assert sorted(p.name for p in out.iterdir()) == ["precious.txt"]
+
+
+def test_usage_error_is_one_line():
+    assert_one_line_error(d2gslam("run", "--data", "x"), "--config")
+    assert_one_line_error(d2gslam("generate", "synthetic", "--out", "/tmp/x", "--size", "big"), "--size")
+
+
+def write_traj(path: Path, stamps, xs) -> Path:
+    path.write_text("".join(f"{t:.6f} {x:.6f} 0 0 0 0 0 1\n" for t, x in zip(stamps, xs)))
+    return path
+
+
+def test_eval_without_overlap(tmp_path):
+    gt = write_traj(tmp_path / "gt.txt", np.arange(10) * 0.1, np.arange(10) * 0.01)
+    est = write_traj(tmp_path / "est.txt", 100 + np.arange(10) * 0.1, np.arange(10) * 0.01)
+    assert_one_line_error(d2gslam("eval", "--traj", est, "--gt", gt), "est.txt")
+
+
+def test_eval_missing_and_malformed_files(tmp_path):
+    gt = write_traj(tmp_path / "gt.txt", np.arange(10) * 0.1, np.arange(10) * 0.01)
+    assert_one_line_error(d2gslam("eval", "--traj", tmp_path / "none.txt", "--gt", gt), "none.txt")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1.0 2.0 3.0\n")
+    assert_one_line_error(d2gslam("eval", "--traj", bad, "--gt", gt), "bad.txt:1")
+
+
+def test_eval_prints_required_keys(tmp_path):
+    stamps = np.arange(20) * 0.1
+    gt = write_traj(tmp_path / "gt.txt", stamps, np.arange(20) * 0.01)
+    result = d2gslam("eval", "--traj", gt, "--gt", gt)
+    assert result.returncode == 0, result.stderr
+    out = json.loads(result.stdout)
+    assert out["frames_matched"] == 20
+    assert out["ate_rmse_m"] == pytest.approx(0.0, abs=1e-9)
+    assert out["rpe_trans_m"] == pytest.approx(0.0, abs=1e-9)

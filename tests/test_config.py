@@ -1,0 +1,96 @@
+"""Config loading: strict keys and types, overrides, round trip, documentation of every key."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from d2gslam_warp.config import Config, config_reference, dump_config, load_config
+from d2gslam_warp.errors import InputError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def write(tmp_path, text: str) -> Path:
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_defaults_and_shipped_configs_load():
+    assert load_config(None) == Config()
+    for name in ("tum", "bonn", "synthetic"):
+        config = load_config(REPO / "configs" / f"{name}.yaml")
+        assert config.data.format == ("bonn" if name == "bonn" else "tum")
+
+
+def test_overrides_typed_and_ordered():
+    config = load_config(REPO / "configs" / "tum.yaml",
+                         ["data.stride=2", "data.max_frames=10", "data.max_frames=null", "data.scale=0.5",
+                          "run.device=cuda:1", "camera.distortion=[0.1, -0.2]", "run.progress=false"])
+    assert config.data.stride == 2 and config.data.max_frames is None
+    assert config.data.scale == 0.5 and isinstance(config.data.scale, float)
+    assert config.run.device == "cuda:1" and config.run.progress is False
+    assert config.camera.distortion == [0.1, -0.2]
+
+
+def test_int_accepted_for_float():
+    assert load_config(None, ["data.depth_scale=1000"]).data.depth_scale == 1000.0
+
+
+@pytest.mark.parametrize("text, key", [
+    ("data:\n  strid: 2\n", "data.strid"),
+    ("dat:\n  stride: 2\n", "dat"),
+    ("data:\n  stride: two\n", "data.stride"),
+    ("data:\n  stride: 1.5\n", "data.stride"),
+    ("data:\n  format: kitti\n", "data.format"),
+    ("run:\n  progress: 1\n", "run.progress"),
+    ("data: 3\n", "data"),
+    ("camera:\n  distortion: 0.1\n", "camera.distortion"),
+])
+def test_file_errors_name_file_and_key(tmp_path, text, key):
+    path = write(tmp_path, text)
+    with pytest.raises(InputError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert str(path) in message and f"{key}:" in message and "\n" not in message
+
+
+@pytest.mark.parametrize("assignment, key", [
+    ("data.nope=1", "data.nope"), ("nope.stride=1", "nope"), ("data.stride=x", "data.stride"),
+    ("data=1", "data"), ("stride", "stride"), ("data.scale=0", "data.scale"), ("data.scale=1.5", "data.scale"),
+    ("data.stride=0", "data.stride"), ("run.device=gpu", "run.device"), ("camera.fx=-5", "camera.fx"),
+])
+def test_override_and_range_errors_name_key(assignment, key):
+    overrides = [assignment]
+    if assignment == "camera.fx=-5":
+        overrides += ["camera.fy=5", "camera.cx=1", "camera.cy=1", "camera.width=4", "camera.height=4"]
+    with pytest.raises(InputError, match=key.replace(".", r"\.")):
+        load_config(None, overrides)
+
+
+def test_partial_intrinsics_rejected():
+    with pytest.raises(InputError, match=r"camera\.fy"):
+        load_config(None, ["camera.fx=500"])
+
+
+def test_invalid_yaml_and_missing_file(tmp_path):
+    with pytest.raises(InputError, match="invalid YAML"):
+        load_config(write(tmp_path, "data: [1,\n"))
+    with pytest.raises(InputError, match="config file not found"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_dump_round_trip(tmp_path):
+    config = load_config(None, ["data.stride=3", "camera.fx=1", "camera.fy=2", "camera.cx=3", "camera.cy=4",
+                                "camera.width=5", "camera.height=6"])
+    path = write(tmp_path, dump_config(config))
+    assert load_config(path) == config
+    assert yaml.safe_load(path.read_text())["data"]["stride"] == 3
+
+
+def test_readme_documents_every_key():
+    readme = (REPO / "configs" / "README.md").read_text()
+    for key, _, default, _ in config_reference():
+        assert f"| `{key}` |" in readme, key
+        assert f"`{default}`" in readme, key
