@@ -39,7 +39,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     else:
         if args.src is None:
             raise InputError("generate insert: --src TUM_DIR is required")
-        out = generate_insert(args.src, args.out, seed=args.seed, max_frames=args.frames,
+        out = generate_insert(args.src, args.out, seed=args.seed, objects=args.objects, max_frames=args.frames,
                               progress=not args.quiet)
     print(f"wrote {out}")
     return 0
@@ -98,6 +98,7 @@ def build_parser() -> Parser:
     gen.add_argument("--frames", type=int, default=None,
                      help="number of frames (synthetic default 60; insert default: all of --src)")
     gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--objects", type=int, default=2, help="insert: number of moving objects, 1 to 4")
     gen.add_argument("--depth-noise", type=float, default=0.0,
                      help="synthetic: depth noise std at 1 m, metres (grows with depth squared)")
     gen.add_argument("--holes", type=float, default=0.0, help="synthetic: fraction of invalid depth pixels")

@@ -187,3 +187,27 @@ def test_eval_prints_required_keys(tmp_path):
     assert out["frames_matched"] == 20
     assert out["ate_rmse_m"] == pytest.approx(0.0, abs=1e-9)
     assert out["rpe_trans_m"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_generate_then_run_end_to_end(tmp_path):
+    data = tmp_path / "synth"
+    result = d2gslam("generate", "synthetic", "--out", data, "--size", "64x48", "--frames", "6", "--seed", "3",
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "run"
+    result = d2gslam("run", "--config", REPO / "configs" / "synthetic.yaml", "--data", data, "--out", out)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["frames"] == 6 and summary["frames_with_gt_mask"] == 6 and summary["frames_with_gt_pose"] == 6
+    assert summary["intrinsics"]["fx"] == pytest.approx(0.8 * 64)
+    again = d2gslam("generate", "synthetic", "--out", data, "--size", "64x48", "--frames", "6")
+    assert_one_line_error(again, str(data), "not empty")
+
+
+def test_generate_insert_cli(tum_clip, tmp_path):
+    out = tmp_path / "inserted"
+    result = d2gslam("generate", "insert", "--src", tum_clip, "--out", out, "--frames", "3", "--objects", "1",
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert len((out / "masks.txt").read_text().split("\n")) > 3
+    assert_one_line_error(d2gslam("generate", "insert", "--out", tmp_path / "x"), "--src")
