@@ -6,10 +6,24 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 TUM_CLIP = SHARED / "data" / "tum_fr1_xyz_37"
+
+DEVICES = [pytest.param("cpu", id="cpu"), pytest.param("cuda:0", id="cuda", marks=pytest.mark.cuda)]
+"""Parametrise a test over these to run it on CPU and, where a GPU exists, on CUDA."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip tests marked ``cuda`` with a reason when torch sees no CUDA device."""
+    if torch.cuda.is_available():
+        return
+    skip = pytest.mark.skip(reason="needs a CUDA device (torch.cuda.is_available() is False)")
+    for item in items:
+        if "cuda" in item.keywords:
+            item.add_marker(skip)
 
 
 @pytest.fixture

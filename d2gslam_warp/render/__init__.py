@@ -1,0 +1,83 @@
+"""Differentiable rendering of static 3D and dynamic 4D Gaussians (colour, depth, alpha).
+
+``render`` is the one public entry point; the maths and conventions are specified in
+:mod:`d2gslam_warp.render.types`. The same call runs on CPU and CUDA tensors.
+"""
+
+import torch
+
+from d2gslam_warp.render._wrapper import DynamicSlice, RasterSettings, Rasterize, StaticActivation
+from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background
+
+__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render"]
+
+
+def check_tensor(name: str, t: torch.Tensor, shape: tuple, device: torch.device) -> None:
+    """Raise ValueError unless ``t`` is a float32 tensor of ``shape`` (None = any size) on ``device``."""
+    if not isinstance(t, torch.Tensor):
+        raise ValueError(f"{name}: expected a torch.Tensor, got {type(t).__name__}")
+    if t.dtype != torch.float32:
+        raise ValueError(f"{name}: expected float32, got {t.dtype}")
+    if t.device != device:
+        raise ValueError(f"{name}: on {t.device}, expected {device}")
+    if t.dim() != len(shape) or any(s is not None and s != d for s, d in zip(shape, t.shape)):
+        raise ValueError(f"{name}: expected shape {tuple('N' if s is None else s for s in shape)}, got "
+                         f"{tuple(t.shape)}")
+
+
+def check_gaussians(prefix: str, g, fields: dict, device: torch.device) -> None:
+    """Check every parameter tensor of a Gaussian set and that they share one length."""
+    n = g.means.shape[0] if isinstance(g.means, torch.Tensor) else -1
+    for field, tail in fields.items():
+        check_tensor(f"{prefix}.{field}", getattr(g, field), (n, *tail), device)
+
+
+def render(camera: Camera, static: StaticGaussians | None = None, dynamic: DynamicGaussians | None = None,
+           time: float = 0.0, background=(0.0, 0.0, 0.0)) -> RenderOutput:
+    """Render static and (sliced at ``time``) dynamic Gaussians, sorted together by depth.
+
+    Args:
+        camera: pose ``T_cw`` [4, 4] float32 world-to-camera (may require grad), intrinsics in
+            pixels with pixel centres at integers, image size, near plane in metres.
+        static: 3D Gaussians (means [N,3] world metres, log_scales [N,3], quats [N,4] (w,x,y,z)
+            unnormalised, opacity_logits [N] (sigmoid), colors [N,3] as is), or None.
+        dynamic: 4D Gaussians (means [M,4] (x,y,z metres, t seconds), log_scales [M,4],
+            rotors_left/right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3]), or None.
+        time: seconds, the time at which the dynamic Gaussians are sliced.
+        background: RGB added with the final transmittance.
+
+    Returns:
+        RenderOutput with color [H,W,3], depth [H,W] (alpha-weighted, metres) and alpha [H,W],
+        differentiable with respect to every parameter tensor and ``camera.T_cw``.
+
+    Raises:
+        ValueError: a tensor of the wrong shape, dtype or device, or bad camera values.
+    """
+    device = camera.T_cw.device
+    check_tensor("camera.T_cw", camera.T_cw, (4, 4), device)
+    if not (camera.width > 0 and camera.height > 0 and camera.fx > 0 and camera.fy > 0 and camera.near > 0):
+        raise ValueError("camera: width, height, fx, fy and near must be positive")
+    parts = []
+    if static is not None:
+        check_gaussians("static", static, {"means": (3,), "log_scales": (3,), "quats": (4,),
+                                           "opacity_logits": (), "colors": (3,)}, device)
+        covs, opacities = StaticActivation.apply(static.log_scales.contiguous(), static.quats.contiguous(),
+                                                 static.opacity_logits.contiguous())
+        parts.append((static.means.contiguous(), covs, opacities, static.colors.contiguous()))
+    if dynamic is not None:
+        check_gaussians("dynamic", dynamic, {"means": (4,), "log_scales": (4,), "rotors_left": (4,),
+                                             "rotors_right": (4,), "opacity_logits": (), "colors": (3,)}, device)
+        means, covs, opacities = DynamicSlice.apply(
+            dynamic.means.contiguous(), dynamic.log_scales.contiguous(), dynamic.rotors_left.contiguous(),
+            dynamic.rotors_right.contiguous(), dynamic.opacity_logits.contiguous(), float(time))
+        parts.append((means, covs, opacities, dynamic.colors.contiguous()))
+    if not parts:
+        empty = torch.zeros((0, 3), dtype=torch.float32, device=device)
+        parts.append((empty, torch.zeros((0, 3, 3), dtype=torch.float32, device=device),
+                      torch.zeros((0,), dtype=torch.float32, device=device), empty))
+    means, covs, opacities, colors = (torch.cat(group) if len(parts) > 1 else group[0] for group in zip(*parts))
+    settings = RasterSettings(float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+                              int(camera.width), int(camera.height), float(camera.near))
+    color, depth, alpha = Rasterize.apply(means, covs, opacities, colors, camera.T_cw.contiguous(),
+                                          as_background(background, device), settings)
+    return RenderOutput(color=color, depth=depth, alpha=alpha)
