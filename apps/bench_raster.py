@@ -137,7 +137,8 @@ def main(argv=None) -> int:
     cuda = args.device.startswith("cuda")
     repeats = args.repeats or (30 if cuda else 3)
     warmup = 5 if cuda else 1
-    builders = {"depth_every_px": lambda: depth_scene(1, args.device), "depth_every_4px": lambda: depth_scene(4, args.device),
+    builders = {"depth_every_px": lambda: depth_scene(1, args.device),
+                "depth_every_4px": lambda: depth_scene(4, args.device),
                 "random_100k": lambda: random_scene(100_000, args.device),
                 "random_500k": lambda: random_scene(500_000, args.device)}
     rows = []

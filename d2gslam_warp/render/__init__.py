@@ -6,7 +6,7 @@
 
 import torch
 
-from d2gslam_warp.render._wrapper import DynamicSlice, RasterSettings, Rasterize, StaticActivation
+from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, RasterSettings, StaticActivation
 from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background
 
 __all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render"]
