@@ -118,6 +118,11 @@ def project_inputs(means, covs, T_cw, s: RasterSettings) -> list:
             s.fx, s.fy, s.cx, s.cy, float(s.width), float(s.height), s.near]
 
 
+def background_view(background: torch.Tensor):
+    """[3] background as the [1] vec3 array the compositing kernels read (no host round trip)."""
+    return view(background.reshape(1, 3), wp.vec3)
+
+
 class Rasterize(torch.autograd.Function):
     """(means [K,3], covs [K,3,3], opacities [K], colors [K,3], T_cw [4,4], background [3])
     -> (color [H,W,3], depth [H,W], alpha [H,W])."""
@@ -142,7 +147,6 @@ class Rasterize(torch.autograd.Function):
         final_T = torch.empty((h, w), **f32)
         last_index = torch.empty((h, w), **i32)
         sorted_ids = torch.zeros((0,), **i32)
-        bg = wp.vec3(*background.tolist())
         with torch_stream(dev):
             if k:
                 wp.launch(project.project_kernel, dim=k, device=wdev, inputs=project_inputs(means, covs, T_cw, s),
@@ -150,13 +154,13 @@ class Rasterize(torch.autograd.Function):
                 sorted_ids = Rasterize._bin(means2d, conics, depths, opacities, ranges, s)
             wp.launch(composite.composite_forward_kernel, dim=tiles * TILE_SIZE * TILE_SIZE, device=wdev,
                       inputs=[view(ranges), view(sorted_ids), view(means2d, wp.vec2), view(conics, wp.vec3),
-                              view(opacities), view(colors, wp.vec3), view(depths), bg, w, h, TILE_SIZE, s.tiles_x],
+                              view(opacities), view(colors, wp.vec3), view(depths), background_view(background), w, h,
+                              TILE_SIZE, s.tiles_x],
                       outputs=[view(color.reshape(-1, 3), wp.vec3), view(depth.reshape(-1)), view(alpha.reshape(-1)),
                                view(final_T.reshape(-1)), view(last_index.reshape(-1))])
         ctx.settings = s
-        ctx.background = bg
-        ctx.save_for_backward(means, covs, opacities, colors, T_cw, means2d, conics, depths, ranges, sorted_ids,
-                              final_T, last_index)
+        ctx.save_for_backward(means, covs, opacities, colors, T_cw, background, means2d, conics, depths, ranges,
+                              sorted_ids, final_T, last_index)
         return color, depth, alpha
 
     @staticmethod
@@ -190,7 +194,7 @@ class Rasterize(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_color, grad_depth, grad_alpha):
-        (means, covs, opacities, colors, T_cw, means2d, conics, depths, ranges, sorted_ids, final_T,
+        (means, covs, opacities, colors, T_cw, background, means2d, conics, depths, ranges, sorted_ids, final_T,
          last_index) = ctx.saved_tensors
         s = ctx.settings
         dev = means.device
@@ -206,8 +210,8 @@ class Rasterize(torch.autograd.Function):
                 wp.launch(composite.composite_backward_kernel, dim=s.tiles_x * s.tiles_y * TILE_SIZE * TILE_SIZE,
                           device=wdev,
                           inputs=[view(ranges), view(sorted_ids), view(means2d, wp.vec2), view(conics, wp.vec3),
-                                  view(opacities), view(colors, wp.vec3), view(depths), ctx.background, s.width,
-                                  s.height, TILE_SIZE, s.tiles_x, view(final_T.reshape(-1)),
+                                  view(opacities), view(colors, wp.vec3), view(depths), background_view(background),
+                                  s.width, s.height, TILE_SIZE, s.tiles_x, view(final_T.reshape(-1)),
                                   view(last_index.reshape(-1)), view(grad_color.reshape(-1, 3), wp.vec3),
                                   view(grad_depth.contiguous().reshape(-1)), view(grad_alpha.contiguous().reshape(-1))],
                           outputs=[view(grads, composite.GradVec)])

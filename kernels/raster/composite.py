@@ -41,7 +41,7 @@ def composite_forward_kernel(
     opacities: wp.array(dtype=float),  # [K]
     colors: wp.array(dtype=wp.vec3),  # [K]
     depths: wp.array(dtype=float),  # [K] metres
-    background: wp.vec3,
+    background: wp.array(dtype=wp.vec3),  # [1] RGB added with the final transmittance
     width: int,
     height: int,
     tile_size: int,
@@ -83,7 +83,7 @@ def composite_forward_kernel(
         T = T_next
         last = k + 1
     p = py * width + px
-    out_color[p] = color + background * T
+    out_color[p] = color + background[0] * T
     out_depth[p] = depth
     out_alpha[p] = 1.0 - T
     final_T[p] = T
@@ -103,7 +103,7 @@ def composite_backward_kernel(
     opacities: wp.array(dtype=float),  # [K]
     colors: wp.array(dtype=wp.vec3),  # [K]
     depths: wp.array(dtype=float),  # [K]
-    background: wp.vec3,
+    background: wp.array(dtype=wp.vec3),  # [1] RGB added with the final transmittance
     width: int,
     height: int,
     tile_size: int,
@@ -140,7 +140,7 @@ def composite_backward_kernel(
     g_alpha_out = grad_alpha[p]
     T_final = final_T[p]
     T = T_final
-    after_color = background * T_final
+    after_color = background[0] * T_final
     after_depth = float(0.0)
     for step in range(last - start):
         k = last - 1 - step
