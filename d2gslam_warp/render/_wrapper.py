@@ -137,9 +137,9 @@ class Rasterize(torch.autograd.Function):
         tiles = s.tiles_x * s.tiles_y
         f32 = dict(dtype=torch.float32, device=dev)
         i32 = dict(dtype=torch.int32, device=dev)
-        means2d = torch.zeros((k, 2), **f32)
-        conics = torch.zeros((k, 3), **f32)
-        depths = torch.zeros((k,), **f32)
+        means2d = torch.empty((k, 2), **f32)
+        conics = torch.empty((k, 3), **f32)
+        depths = torch.empty((k,), **f32)
         ranges = torch.zeros((tiles, 2), **i32)
         color = torch.empty((h, w, 3), **f32)
         depth = torch.empty((h, w), **f32)
@@ -170,13 +170,12 @@ class Rasterize(torch.autograd.Function):
         wdev = warp_device(means2d)
         k = means2d.shape[0]
         i32 = dict(dtype=torch.int32, device=dev)
-        radii = torch.empty((k,), **i32)
         rects = torch.empty((k, 4), **i32)
         counts = torch.empty((k,), **i32)
         wp.launch(project.footprint_kernel, dim=k, device=wdev,
                   inputs=[view(means2d, wp.vec2), view(conics, wp.vec3), view(depths), view(opacities),
                           s.width, s.height, TILE_SIZE],
-                  outputs=[view(radii), view(rects, wp.vec4i), view(counts)])
+                  outputs=[view(rects, wp.vec4i), view(counts)])
         offsets = torch.cumsum(counts, 0, dtype=torch.int32) - counts
         total = int(offsets[-1] + counts[-1])
         if total == 0:

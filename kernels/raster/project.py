@@ -72,13 +72,11 @@ def footprint_kernel(
     width: int,
     height: int,
     tile_size: int,
-    radii: wp.array(dtype=wp.int32),  # out [K] footprint half-size, pixels; 0 = not drawn
     tile_rects: wp.array(dtype=wp.vec4i),  # out [K] tiles [x0, x1) x [y0, y1)
     tile_counts: wp.array(dtype=wp.int32),  # out [K] number of tiles touched
 ):
     """Footprint square outside which alpha < 1/255, and the tiles it touches."""
     i = wp.tid()
-    radii[i] = 0
     tile_rects[i] = wp.vec4i(0, 0, 0, 0)
     tile_counts[i] = 0
     o = opacities[i]
@@ -104,6 +102,5 @@ def footprint_kernel(
     y1 = wp.clamp(wp.int32(wp.floor((m[1] + float(r)) / float(tile_size))) + 1, 0, tiles_y)
     if x1 <= x0 or y1 <= y0:
         return
-    radii[i] = r
     tile_rects[i] = wp.vec4i(x0, x1, y0, y1)
     tile_counts[i] = (x1 - x0) * (y1 - y0)
