@@ -35,7 +35,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         frames = 60 if args.frames is None else args.frames
         out = generate_synthetic(args.out, width=width, height=height, frames=frames, seed=args.seed,
                                  depth_noise=args.depth_noise, hole_fraction=args.holes,
-                                 progress=not args.quiet)
+                                 progress=not args.quiet, movers=not args.no_movers)
     else:
         if args.src is None:
             raise InputError("generate insert: --src TUM_DIR is required")
@@ -102,6 +102,7 @@ def build_parser() -> Parser:
     gen.add_argument("--depth-noise", type=float, default=0.0,
                      help="synthetic: depth noise std at 1 m, metres (grows with depth squared)")
     gen.add_argument("--holes", type=float, default=0.0, help="synthetic: fraction of invalid depth pixels")
+    gen.add_argument("--no-movers", action="store_true", help="synthetic: the same room and camera, no movers")
     gen.add_argument("--quiet", action="store_true", help="no progress lines")
     gen.set_defaults(func=cmd_generate)
 
@@ -126,8 +127,8 @@ def build_parser() -> Parser:
 
     demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
     demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")
-    demo.add_argument("--size", default="160x120")
-    demo.add_argument("--frames", type=int, default=48)
+    demo.add_argument("--size", default="64x48")
+    demo.add_argument("--frames", type=int, default=40)
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--device", default="cpu")
     demo.set_defaults(func=cmd_demo)

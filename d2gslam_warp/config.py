@@ -56,11 +56,57 @@ class CameraConfig:
 
 
 @dataclass
+class TrackingConfig:
+    """Camera tracking by rendering the static map (paper Sec. 3.D, first stage)."""
+
+    iterations: int = doc("Largest number of pose optimisation steps per frame.", 100)
+    lr_rotation: float = doc("Adam learning rate of the rotation part of the pose update (radians).", 0.003)
+    lr_translation: float = doc("Adam learning rate of the translation part of the pose update (metres).", 0.001)
+    converged_step: float = doc(
+        "Stop after 10 steps that each fail to lower the loss by this relative amount.", 1.0e-4)
+    lambda_color: float = doc("Weight lambda_c^t of the colour L1 term.", 0.9)
+    lambda_depth: float = doc("Weight lambda_d^t of the depth L1 term.", 0.1)
+    min_alpha: float = doc("Pixels count only where the rendered alpha exceeds this.", 0.95)
+
+
+@dataclass
+class MappingConfig:
+    """Incremental static 3D Gaussian mapping with keyframes (paper Sec. 3.C and Sec. 4)."""
+
+    init_downsample: int = doc("Keep one pixel in this many when initialising from the first frame (at "
+                               "640x480; scaled with the image area, at least 1).", 32)
+    expand_downsample: int = doc("Keep one pixel in this many of the unobserved pixels of a new keyframe (at "
+                                 "640x480; scaled with the image area, at least 1).", 128)
+    iterations: int = doc("Optimisation steps after each new keyframe.", 150)
+    window: int = doc("Earlier keyframes sampled with the new one during those steps.", 8)
+    keyframe_translation: float = doc("New keyframe when the camera moved this far from the last one, metres.",
+                                      0.05)
+    keyframe_rotation: float = doc("New keyframe when the camera turned this much from the last one, degrees.", 5.0)
+    keyframe_overlap: float = doc("New keyframe when this share of the pixels or less is covered by the map.", 0.9)
+    keyframe_every: int = doc("New keyframe at the latest this many frames after the last one.", 10)
+    unobserved_alpha: float = doc("Pixels with a rendered alpha below this are unobserved (expanded).", 0.5)
+    new_surface_margin: float = doc(
+        "Pixels whose observed depth is this much nearer than the rendered depth are new surface, metres.", 0.1)
+    lambda_color: float = doc("Weight lambda_c of the colour term.", 0.9)
+    lambda_depth: float = doc("Weight lambda_d of the depth L1 term.", 0.1)
+    ssim_weight: float = doc("Weight of (1 - SSIM) in the colour term, the rest is L1.", 0.2)
+    lr_means: float = doc("Adam learning rate of the means, metres.", 1.6e-6)
+    lr_scales: float = doc("Adam learning rate of the log-scales.", 1.0e-3)
+    lr_rotation: float = doc("Adam learning rate of the quaternions.", 1.0e-3)
+    lr_opacity: float = doc("Adam learning rate of the opacity logits.", 0.05)
+    lr_color: float = doc("Adam learning rate of the colours.", 2.5e-3)
+    prune_opacity: float = doc("Gaussians whose opacity falls below this are removed.", 0.005)
+    prune_scale: float = doc("Gaussians whose largest std-dev exceeds this are removed, metres.", 0.5)
+    initial_opacity: float = doc("Opacity of a new Gaussian.", 0.5)
+
+
+@dataclass
 class RunConfig:
     """Where and how the run executes."""
 
     device: str = doc("Compute device: 'cpu', 'cuda' or 'cuda:N'.", "cpu")
     progress: bool = doc("Show progress lines on stderr.", True)
+    seed: int = doc("Seed of every random choice (pixel subsampling, keyframe sampling).", 0)
 
 
 @dataclass
@@ -69,6 +115,8 @@ class Config:
 
     data: DataConfig = field(default_factory=DataConfig, metadata={"help": "Input reading."})
     camera: CameraConfig = field(default_factory=CameraConfig, metadata={"help": "Camera intrinsics."})
+    tracking: TrackingConfig = field(default_factory=TrackingConfig, metadata={"help": "Camera tracking."})
+    mapping: MappingConfig = field(default_factory=MappingConfig, metadata={"help": "Static mapping."})
     run: RunConfig = field(default_factory=RunConfig, metadata={"help": "Execution."})
 
 

@@ -2,13 +2,14 @@
 
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
 T = TypeVar("T")
 
 
-def track(items: Iterable[T], total: int, desc: str, enabled: bool = True) -> Iterator[T]:
+def track(items: Iterable[T], total: int, desc: str, enabled: bool = True,
+          status: Callable[[], str] | None = None) -> Iterator[T]:
     """Yield ``items`` while reporting ``desc: done/total`` on stderr.
 
     On a terminal the line is rewritten in place; otherwise a line is printed at most every
@@ -19,6 +20,7 @@ def track(items: Iterable[T], total: int, desc: str, enabled: bool = True) -> It
         total: number of steps expected.
         desc: short label, e.g. ``"rendering frames"``.
         enabled: False yields the items without printing anything.
+        status: optional text appended to each line, asked for after each step (e.g. losses).
     """
     if not enabled:
         yield from items
@@ -33,5 +35,6 @@ def track(items: Iterable[T], total: int, desc: str, enabled: bool = True) -> It
         if tty or done % step == 0 or done == total:
             elapsed = time.perf_counter() - start
             end = "\r" if tty and done < total else "\n"
-            sys.stderr.write(f"{desc}: {done}/{total} ({elapsed:.1f} s){end}")
+            extra = f", {status()}" if status is not None else ""
+            sys.stderr.write(f"{desc}: {done}/{total} ({elapsed:.1f} s, {done / elapsed:.2f} frames/s{extra}){end}")
             sys.stderr.flush()

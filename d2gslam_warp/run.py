@@ -1,16 +1,34 @@
-"""``d2gslam run``: open and validate the input, then write the run directory.
+"""``d2gslam run``: validate the input, run the SLAM pipeline, write the run directory.
 
-Run directory contract (filled in as the pipeline grows): ``OUT/config.yaml`` holds the fully
-resolved config of the run.
+Run directory (written only after every frame was processed, into a folder that did not exist or
+was empty):
+
+* ``OUT/config.yaml``: the fully resolved config.
+* ``OUT/trajectory.txt``: camera-to-world pose of every input frame, TUM format, rgb timestamps.
+* ``OUT/map/static.ply``: the static Gaussians, standard 3DGS PLY layout.
+* ``OUT/metrics.json``: ATE/RPE when ground truth exists (with the protocol), keyframe render
+  PSNR and depth L1, per-stage timings, Gaussian counts, frames processed.
 """
 
+import json
+import statistics
 from pathlib import Path
 
+import numpy as np
+import torch
+
 from d2gslam_warp.config import Config, dump_config
+from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.errors import InputError
-from d2gslam_warp.io.trajectory import write_text_atomic
+from d2gslam_warp.eval.image import depth_l1, psnr
+from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
+from d2gslam_warp.io.ply import write_gaussians_ply
+from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
+from d2gslam_warp.observation import Observation
 from d2gslam_warp.progress import track
+from d2gslam_warp.render import render
+from d2gslam_warp.slam import FrameReport, StaticSlam
 
 
 def check_output_dir(out: Path) -> None:
@@ -22,39 +40,82 @@ def check_output_dir(out: Path) -> None:
 def check_device(device: str) -> None:
     """Raise InputError when a CUDA device is asked for but torch sees none."""
     if device.startswith("cuda"):
-        import torch
-
         index = int(device.split(":")[1]) if ":" in device else 0
         if not torch.cuda.is_available() or index >= torch.cuda.device_count():
             raise InputError(f"run.device: {device} requested but torch sees no such CUDA device")
 
 
-def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
-    """Open the sequence, load and check every frame, then write ``OUT/config.yaml``.
+def check_frames(sequence: Sequence, progress: bool) -> None:
+    """Load every frame once so that a bad file stops the run before anything is written."""
+    for _ in track(sequence, len(sequence), "checking frames", enabled=progress):
+        pass
 
-    Nothing is written unless every frame loads, so a bad input leaves ``out_dir`` untouched.
+
+def keyframe_render_quality(slam: StaticSlam) -> dict:
+    """Mean PSNR [dB] and depth L1 [m] of the final map rendered at every keyframe's pose."""
+    psnrs, l1s = [], []
+    with torch.no_grad():
+        for kf in slam.keyframes:
+            out = render(kf.obs.camera(kf.T_cw), slam.map.gaussians())
+            psnrs.append(float(psnr(out.color.clamp(0, 1), kf.obs.rgb)))
+            l1s.append(float(depth_l1(out.depth / out.alpha.clamp(min=1e-6), kf.obs.depth)))
+    return {"keyframe_psnr_db": statistics.fmean(psnrs), "keyframe_depth_l1_m": statistics.fmean(l1s)}
+
+
+def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
+    """ATE and RPE against the sequence's ground truth, or an empty dict without one."""
+    gt = sequence.gt_poses()
+    if gt is None or len(sequence) < 3:
+        return {}
+    t = sequence.timestamps
+    result = ate(t, poses_wc, t, gt, max_dt=1e-6)
+    result.update(rpe(t, poses_wc, t, gt, max_dt=1e-6))
+    result["protocol"] = protocol_sentence("se3", 1e-6) + " (ground truth interpolated at the rgb timestamps)"
+    return result
+
+
+def timing_summary(reports: list[FrameReport]) -> dict:
+    """Per-stage wall times in milliseconds (mean and median over frames after the first)."""
+    later = reports[1:] or reports
+    out = {}
+    for stage in ("tracking_ms", "mapping_ms"):
+        values = [getattr(r, stage) for r in later]
+        out[stage] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
+    totals = [r.tracking_ms + r.mapping_ms for r in later]
+    out["frame_ms"] = {"mean": statistics.fmean(totals), "median": statistics.median(totals)}
+    out["first_frame_ms"] = reports[0].tracking_ms + reports[0].mapping_ms
+    return out
+
+
+def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
+    """Validate, run the SLAM pipeline over every frame, and write the run directory.
 
     Returns:
-        A JSON-ready summary: sequence name, frame count, image size, intrinsics, ground truth.
+        The metrics written to ``OUT/metrics.json``.
     """
     out = Path(out_dir)
     check_output_dir(out)
     check_device(config.run.device)
     sequence = open_sequence(data_dir, config.data, config.camera)
-    frames_with_gt = 0
-    frames_with_mask = 0
-    for frame in track(sequence, len(sequence), "checking frames", enabled=config.run.progress):
-        frames_with_gt += frame.T_wc_gt is not None
-        frames_with_mask += frame.motion_mask_gt is not None
-    out.mkdir(parents=True, exist_ok=True)
+    check_frames(sequence, config.run.progress)
+    slam = StaticSlam(config, config.run.device)
+    reports: list[FrameReport] = []
+    frames = track(sequence, len(sequence), "slam", enabled=config.run.progress,
+                   status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
+                                  f"tracking loss {reports[-1].tracking_loss:.4f}")
+    for frame in frames:
+        reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
+    poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
+    metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
+               "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
+               "size": [sequence.intrinsics.width, sequence.intrinsics.height]}
+    metrics.update(trajectory_metrics(sequence, poses_wc))
+    metrics.update(keyframe_render_quality(slam))
+    metrics["timings"] = timing_summary(reports)
+    (out / "map").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", dump_config(config))
-    k = sequence.intrinsics
-    return {
-        "sequence": sequence.name,
-        "frames": len(sequence),
-        "size": [k.width, k.height],
-        "intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy},
-        "frames_with_gt_pose": frames_with_gt,
-        "frames_with_gt_mask": frames_with_mask,
-        "out": str(out),
-    }
+    write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
+    m = slam.map
+    write_gaussians_ply(out / "map" / "static.ply", m.means, m.log_scales, m.quats, m.opacity_logits, m.colors)
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+    return metrics

@@ -60,12 +60,16 @@ def run_cmd(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     return d2gslam("run", "--config", CONFIG, "--data", data, "--out", out, *extra)
 
 
+FAST = ("--set", "tracking.iterations=3", "--set", "mapping.iterations=3")
+"""Few optimisation steps: these tests check the command's plumbing, not the SLAM's accuracy."""
+
+
 def test_run_writes_resolved_config(make_tum_folder, tmp_path):
     out = tmp_path / "out"
-    result = run_cmd(make_tum_folder(), out, "--stride", "2", "--set", "data.max_dt=0.01")
+    result = run_cmd(make_tum_folder(frames=6), out, "--stride", "2", "--set", "data.max_dt=0.01", *FAST)
     assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
-    assert summary["frames"] == 2 and summary["size"] == [64, 48] and summary["frames_with_gt_pose"] == 2
+    metrics = json.loads(result.stdout)
+    assert metrics["frames"] == 3 and metrics["size"] == [64, 48] and metrics["frames_matched"] == 3
     written = (out / "config.yaml").read_text()
     assert "stride: 2" in written and "max_dt: 0.01" in written
 
@@ -132,9 +136,9 @@ def test_unknown_config_key(make_tum_folder, tmp_path):
     folder = make_tum_folder()
     assert_one_line_error(run_cmd(folder, tmp_path / "out", "--set", "data.sride=2"), "data.sride")
     bad = tmp_path / "bad.yaml"
-    bad.write_text("tracking:\n  iterations: 3\n")
+    bad.write_text("tracking:\n  iteratons: 3\n")
     result = d2gslam("run", "--config", bad, "--data", folder, "--out", tmp_path / "out")
-    assert_one_line_error(result, str(bad), "tracking")
+    assert_one_line_error(result, str(bad), "tracking.iteratons")
 
 
 def test_cuda_requested_without_cuda(make_tum_folder, tmp_path):
@@ -195,11 +199,11 @@ def test_generate_then_run_end_to_end(tmp_path):
                      "--quiet")
     assert result.returncode == 0, result.stderr
     out = tmp_path / "run"
-    result = d2gslam("run", "--config", REPO / "configs" / "synthetic.yaml", "--data", data, "--out", out)
+    result = d2gslam("run", "--config", REPO / "configs" / "synthetic.yaml", "--data", data, "--out", out, *FAST)
     assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
-    assert summary["frames"] == 6 and summary["frames_with_gt_mask"] == 6 and summary["frames_with_gt_pose"] == 6
-    assert summary["intrinsics"]["fx"] == pytest.approx(0.8 * 64)
+    metrics = json.loads(result.stdout)
+    assert metrics["frames"] == 6 and metrics["frames_matched"] == 6
+    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "map", "metrics.json", "trajectory.txt"]
     again = d2gslam("generate", "synthetic", "--out", data, "--size", "64x48", "--frames", "6")
     assert_one_line_error(again, str(data), "not empty")
 

@@ -1,5 +1,6 @@
 """Rendering and writing the fully synthetic dynamic sequence."""
 
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -102,7 +103,7 @@ def check_options(width: int, height: int, frames: int, seed: int, depth_noise: 
 
 def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int = 240, frames: int = 60,
                        seed: int = 0, depth_noise: float = 0.0, hole_fraction: float = 0.0,
-                       progress: bool = True) -> Path:
+                       progress: bool = True, movers: bool = True) -> Path:
     """Render the synthetic dynamic sequence into ``out_dir`` (layout in the package docstring).
 
     Args:
@@ -113,6 +114,8 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
         depth_noise: depth noise std at 1 m in metres (std grows with depth squared); 0 = exact.
         hole_fraction: fraction of pixels whose depth is set invalid at random; 0 = none.
         progress: report progress on stderr.
+        movers: False renders the same room and camera path without the moving objects (a static
+            scene; ``objects.json`` then lists none and every mask is empty).
 
     Returns:
         The output folder.
@@ -122,11 +125,13 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
     """
     check_options(width, height, frames, seed, depth_noise, hole_fraction)
     scene = synthetic_scene(seed, frames)
+    if not movers:
+        scene = dataclasses.replace(scene, movers=())
     intrinsics = synthetic_intrinsics(width, height)
     directions_c = pixel_directions(intrinsics)
     noise_rng = np.random.default_rng([seed, 1])
     timestamps = frame_timestamps(frames)
-    moving = np.stack([m.moving for m in scene.movers])  # [M, N]
+    moving = np.array([m.moving for m in scene.movers], dtype=bool).reshape(len(scene.movers), frames)  # [M, N]
     with atomic_output(out_dir) as tmp:
         writer = TumFolderWriter(tmp)
         for k in track(range(frames), frames, "rendering synthetic frames", progress):
@@ -136,7 +141,7 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
             depth = degrade_depth(depth, noise_rng, depth_noise, hole_fraction)
             writer.add(float(timestamps[k]), rgb, quantise_depth(depth), mask)
         generator = {"mode": "synthetic", "seed": seed, "width": width, "height": height, "frames": frames,
-                     "depth_noise": depth_noise, "hole_fraction": hole_fraction, "rate_hz": RATE_HZ,
+                     "depth_noise": depth_noise, "hole_fraction": hole_fraction, "movers": movers, "rate_hz": RATE_HZ,
                      "start_time": START_TIME, "depth_scale": DEPTH_SCALE,
                      "camera": "fx = fy = 0.8 * width, cx = (width - 1) / 2, cy = (height - 1) / 2"}
         writer.finish(scene.T_wc, intrinsics, objects_document(scene.movers, timestamps,

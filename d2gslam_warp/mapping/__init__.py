@@ -1,0 +1,1 @@
+"""Static mapping: Gaussians from RGB-D pixels, keyframe selection, keyframe optimisation."""

@@ -1,0 +1,52 @@
+"""New Gaussians from the pixels of a frame: the first frame, then what a keyframe newly sees."""
+
+import torch
+from torch import Tensor
+
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render.types import RenderOutput
+
+
+def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample: int,
+               opacity: float, generator: torch.Generator) -> int:
+    """Back-project a random 1/``downsample`` share of the candidate pixels into new Gaussians.
+
+    Each new Gaussian sits at its pixel's depth, takes the pixel's colour, and is isotropic with a
+    standard deviation of half the spacing of the kept pixels at that depth
+    (``0.5 sqrt(downsample) z / f``), so neighbouring Gaussians just overlap.
+
+    Args:
+        static: the map to extend.
+        obs: the frame.
+        T_wc: [4, 4] camera-to-world pose of the frame.
+        candidates: [H, W] bool pixels that may receive a Gaussian (valid depth is required too).
+        downsample: keep one candidate in this many, chosen at random.
+        opacity: initial opacity.
+        generator: random source (on the CPU) of the subsampling.
+
+    Returns:
+        The number of Gaussians added.
+    """
+    k = obs.intrinsics
+    valid = candidates & (obs.depth > 0)
+    chosen = torch.rand(valid.shape, generator=generator).to(valid.device) < 1.0 / downsample
+    v, u = torch.nonzero(valid & chosen, as_tuple=True)
+    if len(v) == 0:
+        return 0
+    z = obs.depth[v, u]
+    points_c = torch.stack([(u.float() - k.cx) / k.fx * z, (v.float() - k.cy) / k.fy * z, z], dim=1)
+    T = T_wc.detach()
+    means = points_c @ T[:3, :3].T + T[:3, 3]
+    sigmas = 0.5 * downsample ** 0.5 * z / (0.5 * (k.fx + k.fy))
+    static.add(means, sigmas, obs.rgb[v, u], opacity)
+    return len(v)
+
+
+def unobserved_pixels(rendered: RenderOutput, obs: Observation, min_alpha: float, margin: float) -> Tensor:
+    """[H, W] bool pixels the map does not explain: low rendered alpha, or observed surface nearer
+    than the rendered one by more than ``margin`` metres."""
+    alpha = rendered.alpha.detach()
+    depth = rendered.depth.detach() / alpha.clamp(min=1e-6)
+    nearer = (obs.depth > 0) & (obs.depth < depth - margin)
+    return (alpha < min_alpha) | nearer

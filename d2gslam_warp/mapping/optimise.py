@@ -1,0 +1,63 @@
+"""Keyframe optimisation of the static map (paper Sec. 3.C, static part; losses of Sec. 3.E).
+
+After each new keyframe, ``iterations`` Adam steps: each step renders the new keyframe or one of
+up to ``window`` earlier keyframes (alternating: the new keyframe every other step, a random
+earlier one otherwise) and minimises ``lambda_c L_c + lambda_d L_d`` with
+``L_c = (1 - w) L1 + w (1 - SSIM)`` (w = ssim_weight) and ``L_d`` the L1 of the rendered expected
+depth over valid pixels. Learning rates per parameter group from the config.
+"""
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from d2gslam_warp.config import MappingConfig
+from d2gslam_warp.eval.image import ssim
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
+
+
+@dataclass
+class Keyframe:
+    """A frame kept for mapping: its observation and world-to-camera pose [4, 4]."""
+
+    obs: Observation
+    T_cw: Tensor
+
+
+def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
+    """``lambda_c L_c + lambda_d L_d`` of one keyframe rendered from the map."""
+    out = render(kf.obs.camera(kf.T_cw), static.gaussians())
+    l1 = (out.color - kf.obs.rgb).abs().mean()
+    l_color = (1.0 - cfg.ssim_weight) * l1 + cfg.ssim_weight * (1.0 - ssim(out.color, kf.obs.rgb))
+    valid = kf.obs.depth > 0
+    expected = out.depth / out.alpha.clamp(min=1e-6)
+    depth_error = torch.where(valid, (expected - kf.obs.depth).abs(), torch.zeros_like(expected))
+    l_depth = depth_error.sum() / valid.sum().clamp(min=1)
+    return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth
+
+
+def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
+                 generator: torch.Generator) -> float:
+    """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss."""
+    params = static.parameters()
+    lrs = {"means": cfg.lr_means, "log_scales": cfg.lr_scales, "quats": cfg.lr_rotation,
+           "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color}
+    optimiser = torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()])
+    window = keyframes[-1 - cfg.window:-1]
+    loss_value = float("nan")
+    for step in range(cfg.iterations):
+        if window and step % 2 == 1:
+            kf = window[int(torch.randint(len(window), (1,), generator=generator))]
+        else:
+            kf = keyframes[-1]
+        loss = mapping_loss(static, kf, cfg)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        with torch.no_grad():
+            static.colors.clamp_(0.0, 1.0)
+        loss_value = float(loss.detach()) if step == cfg.iterations - 1 else loss_value
+    return loss_value

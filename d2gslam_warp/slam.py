@@ -1,0 +1,122 @@
+"""The per-frame pipeline on static scenes: track against the map, then map on keyframes.
+
+Frame 0 fixes the world frame (its camera-to-world pose is the identity) and seeds the map.
+Every later frame: constant-velocity prediction, render-based tracking, and, when it is a
+keyframe, map expansion where the map does not explain the frame, keyframe optimisation and
+pruning.
+"""
+
+import time
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from d2gslam_warp.config import Config
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.motion import predict_next_pose
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.mapping.expansion import add_pixels, unobserved_pixels
+from d2gslam_warp.mapping.keyframes import is_keyframe
+from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
+from d2gslam_warp.tracking.track import track
+
+
+@dataclass
+class FrameReport:
+    """What happened to one frame.
+
+    Attributes:
+        T_wc: [4, 4] float32 estimated camera-to-world pose (detached, on the compute device).
+        keyframe: whether the frame became a keyframe.
+        tracking_ms, mapping_ms: wall time of the two stages, milliseconds.
+        tracking_iterations: pose optimisation steps.
+        tracking_loss: final tracking loss (nan for frame 0).
+        gaussians: map size after the frame.
+    """
+
+    T_wc: Tensor
+    keyframe: bool
+    tracking_ms: float
+    mapping_ms: float
+    tracking_iterations: int
+    tracking_loss: float
+    gaussians: int
+
+
+REFERENCE_PIXELS = 640 * 480
+"""Image area at which the configured pixel downsample factors apply (the paper's 640x480)."""
+
+
+def effective_downsample(factor: int, obs: Observation) -> int:
+    """A downsample factor given for 640x480, scaled with the image area (at least 1), so a
+    smaller image keeps about as many pixels per Gaussian as in the paper's setting."""
+    area = obs.intrinsics.width * obs.intrinsics.height
+    return max(1, round(factor * area / REFERENCE_PIXELS))
+
+
+def synchronize(device: torch.device) -> None:
+    """Wait for queued GPU work so wall-clock stage timings are honest."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+class StaticSlam:
+    """Tracking and mapping state of one run: the map, the keyframes and the poses so far."""
+
+    def __init__(self, config: Config, device: torch.device | str):
+        self.config = config
+        self.device = torch.device(device)
+        self.map = StaticMap(self.device)
+        self.keyframes: list[Keyframe] = []
+        self.poses_wc: list[Tensor] = []
+        self.frames_since_keyframe = 0
+        self.generator = torch.Generator().manual_seed(config.run.seed)
+
+    def process(self, obs: Observation) -> FrameReport:
+        """Track and map one frame; returns its pose and statistics."""
+        m = self.config.mapping
+        t0 = time.perf_counter()
+        if not self.poses_wc:
+            T_cw = torch.eye(4, device=self.device)
+            iterations, loss = 0, float("nan")
+            synchronize(self.device)
+            t1 = time.perf_counter()
+            add_pixels(self.map, obs, se3_inverse(T_cw), torch.ones_like(obs.depth, dtype=torch.bool),
+                       effective_downsample(m.init_downsample, obs), m.initial_opacity, self.generator)
+            keyframe = True
+        else:
+            T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
+            result = track(self.map, obs, T_cw_pred, self.config.tracking)
+            T_cw, iterations, loss = result.T_cw, result.iterations, result.loss
+            synchronize(self.device)
+            t1 = time.perf_counter()
+            keyframe = self.expand_if_keyframe(obs, T_cw)
+        if keyframe:
+            self.keyframes.append(Keyframe(obs, T_cw))
+            optimise_map(self.map, self.keyframes, m, self.generator)
+            self.map.prune(m.prune_opacity, m.prune_scale)
+            self.frames_since_keyframe = 0
+        else:
+            self.frames_since_keyframe += 1
+        synchronize(self.device)
+        t2 = time.perf_counter()
+        T_wc = se3_inverse(T_cw)
+        self.poses_wc.append(T_wc)
+        return FrameReport(T_wc, keyframe, (t1 - t0) * 1e3, (t2 - t1) * 1e3, iterations, loss, len(self.map))
+
+    def expand_if_keyframe(self, obs: Observation, T_cw: Tensor) -> bool:
+        """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new surface."""
+        m = self.config.mapping
+        with torch.no_grad():
+            rendered = render(obs.camera(T_cw), self.map.gaussians())
+        valid = obs.depth > 0
+        coverage = float((rendered.alpha.detach() > 0.5)[valid].float().mean()) if bool(valid.any()) else 0.0
+        if not is_keyframe(T_cw, self.keyframes[-1].T_cw, coverage, self.frames_since_keyframe + 1, m):
+            return False
+        candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin)
+        add_pixels(self.map, obs, se3_inverse(T_cw), candidates, effective_downsample(m.expand_downsample, obs),
+                   m.initial_opacity, self.generator)
+        return True

@@ -1,0 +1,1 @@
+"""Camera tracking against the rendered map."""

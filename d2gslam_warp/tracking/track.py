@@ -1,0 +1,99 @@
+"""Render-based tracking: refine a frame's pose so the rendered static map matches the frame.
+
+The pose is ``T_cw = exp(xi) T_cw_init`` with a twist ``xi`` (rho, phi) in the camera frame,
+optimised by Adam on ``lambda_c |C - C_obs| + lambda_d |D - D_obs|`` averaged over the pixels
+with valid depth and a rendered alpha above ``min_alpha`` (paper Sec. 3.D, first equation, with
+every pixel static until motion masks exist). ``D`` is the rendered depth divided by alpha, the
+expected depth of the visible surface.
+"""
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from d2gslam_warp.config import TrackingConfig
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.se3 import se3_exp
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
+
+
+@dataclass
+class TrackingResult:
+    """Outcome of tracking one frame.
+
+    Attributes:
+        T_cw: [4, 4] float32 refined world-to-camera pose (detached).
+        iterations: optimisation steps taken.
+        loss: final loss value.
+        pixels: number of pixels in the loss at the last step.
+    """
+
+    T_cw: Tensor
+    iterations: int
+    loss: float
+    pixels: int
+
+
+def photometric_geometric_loss(obs: Observation, color: Tensor, depth: Tensor, alpha: Tensor, min_alpha: float,
+                               lambda_color: float, lambda_depth: float, mask: Tensor | None = None
+                               ) -> tuple[Tensor, int]:
+    """Masked ``lambda_c`` colour L1 + ``lambda_d`` depth L1 and the number of pixels used.
+
+    Args:
+        obs: the observed frame.
+        color: [H, W, 3] rendered colour; depth: [H, W] alpha-weighted rendered depth; alpha: [H, W].
+        min_alpha: pixels with a smaller rendered alpha are left out.
+        mask: optional [H, W] bool pixels allowed in the loss (e.g. static pixels).
+    """
+    use = (obs.depth > 0) & (alpha.detach() > min_alpha)
+    if mask is not None:
+        use &= mask
+    n = int(use.sum())
+    if n == 0:
+        return color.sum() * 0.0, 0
+    expected_depth = depth / alpha.clamp(min=1e-6)
+    l_color = (color - obs.rgb).abs().sum(dim=-1)[use].mean()
+    l_depth = (expected_depth - obs.depth).abs()[use].mean()
+    return lambda_color * l_color + lambda_depth * l_depth, n
+
+
+def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingConfig) -> TrackingResult:
+    """Refine ``T_cw_init`` [4, 4] (world-to-camera) against the static map; see the module docstring.
+
+    Adam steps on the twist, with the learning rates decaying linearly to a tenth over the
+    iterations so the pose settles instead of jittering at the Adam step size; the pose of the
+    lowest loss seen is returned. Stops early once the loss has not improved by a relative
+    ``converged_step`` for 10 steps.
+    """
+    device = T_cw_init.device
+    xi = torch.zeros(6, dtype=torch.float32, device=device, requires_grad=True)
+    optimiser = torch.optim.Adam([xi], lr=1.0)
+    schedule = torch.optim.lr_scheduler.LinearLR(optimiser, 1.0, 0.1, total_iters=max(1, cfg.iterations))
+    lr = torch.tensor([cfg.lr_translation] * 3 + [cfg.lr_rotation] * 3, device=device)
+    gaussians = static.gaussians()
+    T0 = T_cw_init.detach()
+    best_loss, best_xi, best_pixels, since_best, steps = float("inf"), xi.detach().clone(), 0, 0, 0
+    for _ in range(cfg.iterations):
+        steps += 1
+        T_cw = se3_exp(xi * lr) @ T0
+        out = render(obs.camera(T_cw), gaussians)
+        loss, pixels = photometric_geometric_loss(obs, out.color, out.depth, out.alpha, cfg.min_alpha,
+                                                  cfg.lambda_color, cfg.lambda_depth)
+        if pixels == 0:
+            break
+        value = float(loss.detach())
+        if value < best_loss * (1.0 - cfg.converged_step):
+            best_loss, best_xi, best_pixels, since_best = value, xi.detach().clone(), pixels, 0
+        else:
+            since_best += 1
+            if since_best >= 10:
+                break
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+    with torch.no_grad():
+        T_cw = se3_exp(best_xi * lr) @ T0
+    return TrackingResult(T_cw.detach(), steps, best_loss, best_pixels)

@@ -1,0 +1,57 @@
+"""The run directory of `d2gslam run`: every file of the contract, consistent with each other."""
+
+import json
+
+import numpy as np
+import pytest
+
+from d2gslam_warp.config import load_config
+from d2gslam_warp.data.synthetic import generate_synthetic
+from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.io.ply import read_gaussians_ply
+from d2gslam_warp.io.trajectory import read_tum_trajectory
+from d2gslam_warp.run import run
+
+
+@pytest.fixture(scope="module")
+def static_run(tmp_path_factory):
+    """A short static synthetic sequence (no movers) through the pipeline with few steps."""
+    root = tmp_path_factory.mktemp("run")
+    data = generate_synthetic(root / "data", width=64, height=48, frames=8, seed=1, progress=False, movers=False)
+    config = load_config(None, ["tracking.iterations=5", "mapping.iterations=5", "run.progress=false"])
+    metrics = run(config, data, root / "out")
+    return data, root / "out", config, metrics
+
+
+def test_contract_files_exist(static_run):
+    _, out, _, _ = static_run
+    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "map", "metrics.json", "trajectory.txt"]
+    assert (out / "map" / "static.ply").is_file()
+
+
+def test_config_round_trips(static_run):
+    _, out, config, _ = static_run
+    assert load_config(out / "config.yaml") == config
+
+
+def test_trajectory_has_every_frame_at_rgb_timestamps(static_run):
+    data, out, _, _ = static_run
+    stamps, T_wc = read_tum_trajectory(out / "trajectory.txt")
+    sequence = open_tum_sequence(data)
+    np.testing.assert_allclose(stamps, sequence.timestamps, atol=1e-6)
+    np.testing.assert_allclose(T_wc[0], np.eye(4), atol=1e-6)
+    R = T_wc[:, :3, :3]
+    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.tile(np.eye(3), (len(R), 1, 1)), atol=1e-5)
+
+
+def test_metrics_agree_with_files(static_run):
+    _, out, _, returned = static_run
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics == returned
+    ply = read_gaussians_ply(out / "map" / "static.ply")
+    assert len(ply["means"]) == metrics["gaussians"] > 0
+    assert metrics["frames"] == metrics["frames_matched"] == 8
+    assert "SE(3) Umeyama" in metrics["protocol"]
+    for key in ("ate_rmse_m", "rpe_trans_m", "keyframe_psnr_db", "keyframe_depth_l1_m"):
+        assert np.isfinite(metrics[key]), key
+    assert metrics["timings"]["tracking_ms"]["mean"] > 0
