@@ -131,6 +131,14 @@ def field_types(cls: type) -> dict[str, Any]:
     return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
 
+def parse_float(text: str, key: str) -> float:
+    """A number written as text; YAML 1.1 reads exponents without a dot (``1e-4``) as strings."""
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"{key}: expected a number, got {text!r}") from None
+
+
 def check_value(value: Any, tp: Any, key: str) -> Any:
     """Return ``value`` converted to type ``tp`` or raise InputError naming ``key``."""
     origin = typing.get_origin(tp)
@@ -166,6 +174,8 @@ def check_value(value: Any, tp: Any, key: str) -> Any:
             raise InputError(f"{key}: expected an integer, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str):
+            value = parse_float(value, key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"{key}: expected a number, got {value!r}")
         return float(value)

@@ -38,6 +38,12 @@ def test_int_accepted_for_float():
     assert load_config(None, ["data.depth_scale=1000"]).data.depth_scale == 1000.0
 
 
+def test_exponent_without_dot_is_a_number(tmp_path):
+    """YAML 1.1 reads 1e-4 as a string; float keys accept it as the number it means."""
+    assert load_config(None, ["mapping.lr_means=1e-4"]).mapping.lr_means == 1e-4
+    assert load_config(write(tmp_path, "mapping:\n  lr_means: 2e-5\n")).mapping.lr_means == 2e-5
+
+
 @pytest.mark.parametrize("text, key", [
     ("data:\n  strid: 2\n", "data.strid"),
     ("dat:\n  stride: 2\n", "dat"),
