@@ -67,6 +67,8 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
     gt = sequence.gt_poses()
     if gt is None or len(sequence) < 3:
         return {}
+    if not np.isfinite(poses_wc).all():
+        return {"tracking_lost": True, "protocol": "no ATE: some estimated poses are not finite"}
     t = sequence.timestamps
     result = ate(t, poses_wc, t, gt, max_dt=1e-6)
     result.update(rpe(t, poses_wc, t, gt, max_dt=1e-6))

@@ -41,7 +41,10 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
                  generator: torch.Generator) -> float:
-    """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss."""
+    """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss.
+
+    A step whose loss is not finite is skipped, so one bad render cannot poison the map.
+    """
     params = static.parameters()
     lrs = {"means": cfg.lr_means, "log_scales": cfg.lr_scales, "quats": cfg.lr_rotation,
            "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color}
@@ -54,6 +57,8 @@ def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfi
         else:
             kf = keyframes[-1]
         loss = mapping_loss(static, kf, cfg)
+        if not torch.isfinite(loss):
+            continue
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

@@ -7,6 +7,7 @@ every pixel static until motion masks exist). ``D`` is the rendered depth divide
 expected depth of the visible surface.
 """
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -65,7 +66,7 @@ def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingC
     Adam steps on the twist, with the learning rates decaying linearly to a tenth over the
     iterations so the pose settles instead of jittering at the Adam step size; the pose of the
     lowest loss seen is returned. Stops early once the loss has not improved by a relative
-    ``converged_step`` for 10 steps.
+    ``converged_step`` for 10 steps, or at a step without usable pixels or with a non-finite loss.
     """
     device = T_cw_init.device
     xi = torch.zeros(6, dtype=torch.float32, device=device, requires_grad=True)
@@ -81,9 +82,9 @@ def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingC
         out = render(obs.camera(T_cw), gaussians)
         loss, pixels = photometric_geometric_loss(obs, out.color, out.depth, out.alpha, cfg.min_alpha,
                                                   cfg.lambda_color, cfg.lambda_depth)
-        if pixels == 0:
-            break
         value = float(loss.detach())
+        if pixels == 0 or not math.isfinite(value):
+            break
         if value < best_loss * (1.0 - cfg.converged_step):
             best_loss, best_xi, best_pixels, since_best = value, xi.detach().clone(), pixels, 0
         else:
