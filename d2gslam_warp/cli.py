@@ -80,7 +80,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     width, height = parse_size(args.size)
     config = load_config(None, [f"run.device={args.device}"])
     data_dir = generate_synthetic(out / "data", width=width, height=height, frames=args.frames, seed=args.seed,
-                                  progress=True)
+                                  progress=True, movers=args.movers)
     summary = run(config, data_dir, out / "run")
     print(json.dumps(summary, indent=2))
     return 0
@@ -128,16 +128,26 @@ def build_parser() -> Parser:
     demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
     demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")
     demo.add_argument("--size", default="64x48")
-    demo.add_argument("--frames", type=int, default=40)
+    demo.add_argument("--frames", type=int, default=60)
+    demo.add_argument("--movers", action="store_true",
+                      help="include the moving objects (the static pipeline does not model them yet)")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--device", default="cpu")
     demo.set_defaults(func=cmd_demo)
     return parser
 
 
+def quiet_warp() -> None:
+    """Keep Warp's start-up and module-load messages out of the command's output."""
+    import warp
+
+    warp.config.quiet = True
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``d2gslam`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
+    quiet_warp()
     try:
         return args.func(args)
     except InputError as exc:

@@ -108,7 +108,9 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     for frame in frames:
         reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
     poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
+    failures = [i for i, r in enumerate(reports) if r.tracking_failed]
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
+               "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height]}
     metrics.update(trajectory_metrics(sequence, poses_wc))

@@ -6,6 +6,7 @@ keyframe, map expansion where the map does not explain the frame, keyframe optim
 pruning.
 """
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -34,6 +35,8 @@ class FrameReport:
         tracking_ms, mapping_ms: wall time of the two stages, milliseconds.
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
+        tracking_failed: no pixel of the frame could be compared with the map (or the loss was not
+            finite); the pose is then held at the previous frame's and the frame is not mapped.
         gaussians: map size after the frame.
     """
 
@@ -43,6 +46,7 @@ class FrameReport:
     mapping_ms: float
     tracking_iterations: int
     tracking_loss: float
+    tracking_failed: bool
     gaussians: int
 
 
@@ -81,7 +85,7 @@ class StaticSlam:
         t0 = time.perf_counter()
         if not self.poses_wc:
             T_cw = torch.eye(4, device=self.device)
-            iterations, loss = 0, float("nan")
+            iterations, loss, failed = 0, float("nan"), False
             synchronize(self.device)
             t1 = time.perf_counter()
             add_pixels(self.map, obs, se3_inverse(T_cw), torch.ones_like(obs.depth, dtype=torch.bool),
@@ -91,9 +95,12 @@ class StaticSlam:
             T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
             result = track(self.map, obs, T_cw_pred, self.config.tracking)
             T_cw, iterations, loss = result.T_cw, result.iterations, result.loss
+            failed = result.pixels == 0 or not math.isfinite(loss)
+            if failed:
+                T_cw = se3_inverse(self.poses_wc[-1])
             synchronize(self.device)
             t1 = time.perf_counter()
-            keyframe = self.expand_if_keyframe(obs, T_cw)
+            keyframe = not failed and self.expand_if_keyframe(obs, T_cw)
         if keyframe:
             self.keyframes.append(Keyframe(obs, T_cw))
             optimise_map(self.map, self.keyframes, m, self.generator)
@@ -105,7 +112,8 @@ class StaticSlam:
         t2 = time.perf_counter()
         T_wc = se3_inverse(T_cw)
         self.poses_wc.append(T_wc)
-        return FrameReport(T_wc, keyframe, (t1 - t0) * 1e3, (t2 - t1) * 1e3, iterations, loss, len(self.map))
+        return FrameReport(T_wc, keyframe, (t1 - t0) * 1e3, (t2 - t1) * 1e3, iterations, loss, failed,
+                           len(self.map))
 
     def expand_if_keyframe(self, obs: Observation, T_cw: Tensor) -> bool:
         """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new surface."""

@@ -39,8 +39,9 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
     T = T_wc.detach()
     means = points_c @ T[:3, :3].T + T[:3, 3]
     sigmas = 0.5 * downsample ** 0.5 * z / (0.5 * (k.fx + k.fy))
-    static.add(means, sigmas, obs.rgb[v, u], opacity)
-    return len(v)
+    finite = torch.isfinite(means).all(dim=1)
+    static.add(means[finite], sigmas[finite], obs.rgb[v, u][finite], opacity)
+    return int(finite.sum())
 
 
 def unobserved_pixels(rendered: RenderOutput, obs: Observation, min_alpha: float, margin: float) -> Tensor:
