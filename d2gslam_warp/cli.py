@@ -6,6 +6,7 @@ Every user error (missing file, bad config key, bad value) ends the command with
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -138,10 +139,10 @@ def build_parser() -> Parser:
 
 
 def quiet_warp() -> None:
-    """Keep Warp's start-up and module-load messages out of the command's output."""
+    """Keep Warp's start-up and module-load messages out of the command's output (warnings stay)."""
     import warp
 
-    warp.config.quiet = True
+    warp.config.log_level = logging.WARNING
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,7 +16,7 @@ from torch import Tensor
 from d2gslam_warp.config import Config
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.motion import predict_next_pose
-from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.geometry.se3 import se3_inverse, se3_orthonormalize
 from d2gslam_warp.mapping.expansion import add_pixels, unobserved_pixels
 from d2gslam_warp.mapping.keyframes import is_keyframe
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
@@ -110,7 +110,7 @@ class StaticSlam:
             self.frames_since_keyframe += 1
         synchronize(self.device)
         t2 = time.perf_counter()
-        T_wc = se3_inverse(T_cw)
+        T_wc = se3_orthonormalize(se3_inverse(T_cw))
         self.poses_wc.append(T_wc)
         return FrameReport(T_wc, keyframe, (t1 - t0) * 1e3, (t2 - t1) * 1e3, iterations, loss, failed,
                            len(self.map))

@@ -270,3 +270,22 @@ def se3_transform_points(T: Tensor, p: Tensor) -> Tensor:
     R = T[..., :3, :3]
     t = T[..., None, :3, 3]
     return p @ R.transpose(-1, -2) + t
+
+
+def se3_orthonormalize(T: Tensor) -> Tensor:
+    """The nearest rigid transform: rotation block replaced by its closest rotation (SVD).
+
+    Long chains of float32 products let a pose's rotation drift off SO(3); ``se3_inverse``
+    assumes an orthonormal rotation, so poses that are inverted repeatedly should be projected.
+
+    Args:
+        T: [..., 4, 4] homogeneous transforms.
+
+    Returns:
+        [..., 4, 4] rigid transforms with the same translation, dtype of the input.
+    """
+    U, _, Vh = torch.linalg.svd(T[..., :3, :3])
+    d = torch.linalg.det(U @ Vh)
+    ones = torch.ones_like(d)
+    R = U @ torch.diag_embed(torch.stack([ones, ones, d], dim=-1)) @ Vh
+    return se3_from_Rt(R, T[..., :3, 3])

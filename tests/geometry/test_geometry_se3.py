@@ -12,6 +12,7 @@ from d2gslam_warp.geometry.se3 import (
     se3_from_Rt,
     se3_inverse,
     se3_log,
+    se3_orthonormalize,
     se3_transform_points,
     skew,
     so3_exp,
@@ -211,3 +212,18 @@ def test_log_gradient_finite_at_identity_and_near_pi():
         T = se3_exp(xi).requires_grad_(True)
         se3_log(T).sum().backward()
         assert torch.isfinite(T.grad).all()
+
+
+def test_se3_orthonormalize_projects_onto_rigid_transforms():
+    """A perturbed rotation block becomes the SVD-nearest rotation; translation is kept."""
+    R = torch.tensor(Rotation.random(4, random_state=7).as_matrix())
+    T = torch.eye(4, dtype=torch.float64).repeat(4, 1, 1)
+    T[:, :3, :3] = R + 1e-3 * torch.randn(4, 3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    T[:, :3, 3] = torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
+    out = se3_orthonormalize(T)
+    Rn = out[:, :3, :3]
+    torch.testing.assert_close(Rn @ Rn.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(4, 3, 3))
+    assert torch.all(torch.linalg.det(Rn) > 0)
+    assert (Rn - R).abs().max() < 5e-3
+    torch.testing.assert_close(out[:, :3, 3], T[:, :3, 3])
+    torch.testing.assert_close(se3_orthonormalize(out), out)
