@@ -22,6 +22,7 @@ import sys
 import time
 from pathlib import Path
 
+from d2gslam_warp.cli import Parser
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.peer_odometry import open3d_rgbd_odometry
@@ -29,13 +30,6 @@ from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic, write_tum_trajectory
 
 PROG = "peer_open3d_odometry"
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit status 2)."""
-
-    def error(self, message: str):
-        self.exit(2, f"{PROG}: error: {message} (see '{self.prog} --help')\n")
 
 
 def build_parser() -> Parser:

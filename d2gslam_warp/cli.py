@@ -14,10 +14,10 @@ from d2gslam_warp.errors import InputError
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit status 2)."""
+    """argparse with one-line usage errors (exit status 2), prefixed by the program's name."""
 
     def error(self, message: str):
-        self.exit(2, f"d2gslam: error: {message} (see '{self.prog} --help')\n")
+        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see '{self.prog} --help')\n")
 
 
 def parse_size(text: str) -> tuple[int, int]:

@@ -49,9 +49,13 @@ class StaticActivation(torch.autograd.Function):
         if n:
             with torch_stream(log_scales.device):
                 wp.launch(gaussians.static_gaussians_kernel, dim=n, device=warp_device(log_scales),
-                          inputs=[view(log_scales, wp.vec3), view(quats, wp.vec4), view(opacity_logits)],
+                          inputs=StaticActivation._inputs(log_scales, quats, opacity_logits),
                           outputs=[view(covs, wp.mat33), view(opacities)])
         return covs, opacities
+
+    @staticmethod
+    def _inputs(log_scales, quats, opacity_logits):
+        return [view(log_scales, wp.vec3), view(quats, wp.vec4), view(opacity_logits)]
 
     @staticmethod
     def backward(ctx, grad_covs, grad_opacities):
@@ -62,7 +66,7 @@ class StaticActivation(torch.autograd.Function):
             outs = [torch.empty_like(grad_covs), torch.empty_like(grad_opacities)]
             with torch_stream(log_scales.device):
                 wp.launch(gaussians.static_gaussians_kernel, dim=n, device=warp_device(log_scales),
-                          inputs=[view(log_scales, wp.vec3), view(quats, wp.vec4), view(opacity_logits)],
+                          inputs=StaticActivation._inputs(log_scales, quats, opacity_logits),
                           outputs=[view(outs[0], wp.mat33), view(outs[1])],
                           adj_inputs=[view(grads[0], wp.vec3), view(grads[1], wp.vec4), view(grads[2])],
                           adj_outputs=[view(grad_covs.contiguous(), wp.mat33), view(grad_opacities.contiguous())],
