@@ -82,9 +82,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     config = load_config(None, [f"run.device={args.device}"])
     data_dir = generate_synthetic(out / "data", width=width, height=height, frames=args.frames, seed=args.seed,
                                   progress=True, movers=args.movers)
-    summary = run(config, data_dir, out / "run")
-    print(json.dumps(summary, indent=2))
+    metrics = run(config, data_dir, out / "run")
+    print(demo_summary(metrics, out / "run"))
     return 0
+
+
+def demo_summary(metrics: dict, run_dir: Path) -> str:
+    """The demo's result in two lines: trajectory error, render quality, where the files are."""
+    if "ate_rmse_m" in metrics:
+        ate = f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over {metrics['frames_matched']} frames"
+    else:
+        ate = metrics.get("protocol", "no ATE: it needs at least 3 frames")
+    return (f"{ate}, {metrics['tracking_failures']} tracking failures; keyframe renders: PSNR "
+            f"{metrics['keyframe_psnr_db']:.1f} dB, depth L1 {100 * metrics['keyframe_depth_l1_m']:.2f} cm; "
+            f"{metrics['gaussians']} Gaussians\nrun directory: {run_dir} (metrics.json holds every figure)")
 
 
 def build_parser() -> Parser:

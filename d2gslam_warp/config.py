@@ -62,8 +62,11 @@ class TrackingConfig:
     iterations: int = doc("Largest number of pose optimisation steps per frame.", 100)
     lr_rotation: float = doc("Adam learning rate of the rotation part of the pose update (radians).", 0.003)
     lr_translation: float = doc("Adam learning rate of the translation part of the pose update (metres).", 0.001)
-    converged_step: float = doc(
-        "Stop after 10 steps that each fail to lower the loss by this relative amount.", 1.0e-4)
+    converged_step: float = doc("A step improves on the best loss so far when it lowers it by this relative amount.",
+                                1.0e-4)
+    patience: int = doc("Stop after this many steps in a row without improvement (Adam's momentum makes the loss "
+                        "oscillate for several steps before it settles; 10 stopped 1 in 3 test perturbations early).",
+                        20)
     lambda_color: float = doc("Weight lambda_c^t of the colour L1 term.", 0.9)
     lambda_depth: float = doc("Weight lambda_d^t of the depth L1 term.", 0.1)
     min_alpha: float = doc("Pixels count only where the rendered alpha exceeds this.", 0.95)
@@ -90,7 +93,10 @@ class MappingConfig:
     lambda_color: float = doc("Weight lambda_c of the colour term.", 0.9)
     lambda_depth: float = doc("Weight lambda_d of the depth L1 term.", 0.1)
     ssim_weight: float = doc("Weight of (1 - SSIM) in the colour term, the rest is L1.", 0.2)
-    lr_means: float = doc("Adam learning rate of the means, metres.", 1.6e-6)
+    lr_means: float = doc(
+        "Adam learning rate of the means, metres. The paper's 1.6e-6 leaves the means where they were "
+        "initialised, and isotropic Gaussians on slanted surfaces then render depth biased towards the "
+        "camera (see configs/README.md).", 5.0e-4)
     lr_scales: float = doc("Adam learning rate of the log-scales.", 1.0e-3)
     lr_rotation: float = doc("Adam learning rate of the quaternions.", 1.0e-3)
     lr_opacity: float = doc("Adam learning rate of the opacity logits.", 0.05)
@@ -239,6 +245,29 @@ def apply_override(tree: dict[str, Any], assignment: str) -> None:
                 raise InputError(f"{dotted}: expected a mapping of keys")
 
 
+def validate_optimisation(config: Config) -> None:
+    """Ranges of the tracking and mapping keys."""
+    t, m = config.tracking, config.mapping
+    rules = [
+        ("tracking", t, ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
+        ("tracking", t, ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth"),
+         lambda v: v >= 0, "must be >= 0"),
+        ("tracking", t, ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
+        ("mapping", m, ("init_downsample", "expand_downsample", "keyframe_every"), lambda v: v >= 1, "must be >= 1"),
+        ("mapping", m, ("iterations", "window", "keyframe_translation", "keyframe_rotation", "new_surface_margin",
+                        "lambda_color", "lambda_depth", "lr_means", "lr_scales", "lr_rotation", "lr_opacity",
+                        "lr_color", "prune_opacity"), lambda v: v >= 0, "must be >= 0"),
+        ("mapping", m, ("keyframe_overlap", "unobserved_alpha", "ssim_weight"), lambda v: 0 <= v <= 1,
+         "must be in [0, 1]"),
+        ("mapping", m, ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
+        ("mapping", m, ("prune_scale",), lambda v: v > 0, "must be positive"),
+    ]
+    for section, values, keys, ok, rule in rules:
+        for key in keys:
+            if not ok(getattr(values, key)):
+                raise InputError(f"{section}.{key}: {rule}, got {getattr(values, key)}")
+
+
 def validate(config: Config) -> Config:
     """Check value ranges and cross-field rules; raise InputError naming the key."""
     d = config.data
@@ -261,6 +290,7 @@ def validate(config: Config) -> Config:
     for key in ("fx", "fy", "width", "height"):
         if pinhole[key] is not None and not pinhole[key] > 0:
             raise InputError(f"camera.{key}: must be positive, got {pinhole[key]}")
+    validate_optimisation(config)
     device = config.run.device
     if not (device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())):
         raise InputError(f"run.device: must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")

@@ -26,6 +26,15 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+@pytest.fixture(scope="session")
+def static_synthetic(tmp_path_factory) -> Path:
+    """A 64x48, 60-frame (2 s) synthetic sequence with the movers switched off (exact depth, known poses)."""
+    from d2gslam_warp.data.synthetic import generate_synthetic
+
+    return generate_synthetic(tmp_path_factory.mktemp("static") / "seq", width=64, height=48, frames=60, seed=1,
+                              progress=False, movers=False)
+
+
 @pytest.fixture
 def tum_clip() -> Path:
     """The first 37 frames of TUM fr1/xyz, or a skip when ../shared/data is not there."""

@@ -215,3 +215,20 @@ def test_generate_insert_cli(tum_clip, tmp_path):
     assert result.returncode == 0, result.stderr
     assert len((out / "masks.txt").read_text().split("\n")) > 3
     assert_one_line_error(d2gslam("generate", "insert", "--out", tmp_path / "x"), "--src")
+
+
+def test_demo_prints_ate_and_psnr(tmp_path):
+    out = tmp_path / "demo"
+    result = d2gslam("demo", "--out", out, "--frames", "3")
+    assert result.returncode == 0, result.stderr
+    first, second = result.stdout.strip().splitlines()
+    metrics = json.loads((out / "run" / "metrics.json").read_text())
+    assert first.startswith(f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over 3 frames")
+    assert f"PSNR {metrics['keyframe_psnr_db']:.1f} dB" in first
+    assert second == f"run directory: {out / 'run'} (metrics.json holds every figure)"
+
+
+def test_demo_too_short_for_ate(tmp_path):
+    result = d2gslam("demo", "--out", tmp_path / "demo", "--frames", "2")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("no ATE: it needs at least 3 frames, 0 tracking failures; keyframe renders: PSNR")

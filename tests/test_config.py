@@ -66,6 +66,9 @@ def test_file_errors_name_file_and_key(tmp_path, text, key):
     ("data.nope=1", "data.nope"), ("nope.stride=1", "nope"), ("data.stride=x", "data.stride"),
     ("data=1", "data"), ("stride", "stride"), ("data.scale=0", "data.scale"), ("data.scale=1.5", "data.scale"),
     ("data.stride=0", "data.stride"), ("run.device=gpu", "run.device"), ("camera.fx=-5", "camera.fx"),
+    ("tracking.patience=0", "tracking.patience"), ("tracking.min_alpha=1", "tracking.min_alpha"),
+    ("mapping.lr_means=-1e-4", "mapping.lr_means"), ("mapping.initial_opacity=1", "mapping.initial_opacity"),
+    ("mapping.expand_downsample=0", "mapping.expand_downsample"), ("mapping.ssim_weight=2", "mapping.ssim_weight"),
 ])
 def test_override_and_range_errors_name_key(assignment, key):
     overrides = [assignment]

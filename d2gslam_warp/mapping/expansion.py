@@ -13,8 +13,10 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
     """Back-project a random 1/``downsample`` share of the candidate pixels into new Gaussians.
 
     Each new Gaussian sits at its pixel's depth, takes the pixel's colour, and is isotropic with a
-    standard deviation of half the spacing of the kept pixels at that depth
-    (``0.5 sqrt(downsample) z / f``), so neighbouring Gaussians just overlap.
+    standard deviation of the mean spacing of the kept pixels at that depth
+    (``sqrt(downsample) z / f``). Half that spacing leaves holes between randomly kept pixels
+    (on fr1/xyz at 160x120 only 36 % of the first frame rendered with alpha > 0.95, against 59 %
+    with the full spacing), and tracking only uses pixels the map covers.
 
     Args:
         static: the map to extend.
@@ -38,7 +40,7 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
     points_c = torch.stack([(u.float() - k.cx) / k.fx * z, (v.float() - k.cy) / k.fy * z, z], dim=1)
     T = T_wc.detach()
     means = points_c @ T[:3, :3].T + T[:3, 3]
-    sigmas = 0.5 * downsample ** 0.5 * z / (0.5 * (k.fx + k.fy))
+    sigmas = downsample ** 0.5 * z / (0.5 * (k.fx + k.fy))
     finite = torch.isfinite(means).all(dim=1)
     static.add(means[finite], sigmas[finite], obs.rgb[v, u][finite], opacity)
     return int(finite.sum())

@@ -66,7 +66,7 @@ def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingC
     Adam steps on the twist, with the learning rates decaying linearly to a tenth over the
     iterations so the pose settles instead of jittering at the Adam step size; the pose of the
     lowest loss seen is returned. Stops early once the loss has not improved by a relative
-    ``converged_step`` for 10 steps, or at a step without usable pixels or with a non-finite loss.
+    ``converged_step`` for ``patience`` steps, or at a step without usable pixels or with a non-finite loss.
     """
     device = T_cw_init.device
     xi = torch.zeros(6, dtype=torch.float32, device=device, requires_grad=True)
@@ -89,7 +89,7 @@ def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingC
             best_loss, best_xi, best_pixels, since_best = value, xi.detach().clone(), pixels, 0
         else:
             since_best += 1
-            if since_best >= 10:
+            if since_best >= cfg.patience:
                 break
         optimiser.zero_grad()
         loss.backward()

@@ -1,0 +1,80 @@
+"""New Gaussians from pixels: where they sit, how large they are, and which pixels count as unobserved."""
+
+import numpy as np
+import torch
+
+from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.rotation import quat_to_matrix
+from d2gslam_warp.mapping.expansion import add_pixels, unobserved_pixels
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render.types import RenderOutput
+
+K = Intrinsics(fx=40.0, fy=44.0, cx=15.5, cy=11.5, width=32, height=24)
+
+
+def slanted_frame() -> Observation:
+    """A 32x24 frame of a plane slanted in depth, with a distinct colour per pixel."""
+    v, u = np.mgrid[0:24, 0:32]
+    depth = (1.0 + 0.02 * u + 0.01 * v).astype(np.float32)
+    depth[0, :5] = 0.0
+    rgb = np.stack([u / 31.0, v / 23.0, np.full_like(u, 0.5, dtype=float)], axis=-1).astype(np.float32)
+    return Observation(0, 0.0, torch.from_numpy(rgb), torch.from_numpy(depth), K)
+
+
+def test_means_back_project_observed_depth():
+    """Every kept pixel becomes a Gaussian at its depth along its ray, placed in the world by T_wc,
+    with its colour and an isotropic std-dev of the kept-pixel spacing at that depth."""
+    obs = slanted_frame()
+    T_wc = torch.eye(4)
+    T_wc[:3, :3] = quat_to_matrix(torch.tensor([0.9, 0.1, -0.3, 0.2]) / torch.tensor([0.9, 0.1, -0.3, 0.2]).norm())
+    T_wc[:3, 3] = torch.tensor([0.5, -1.0, 2.0])
+    static = StaticMap("cpu")
+    added = add_pixels(static, obs, T_wc, torch.ones(24, 32, dtype=torch.bool), 1, 0.5, torch.Generator())
+    assert added == len(static) == 24 * 32 - 5
+    # independent reference: invert the pinhole projection pixel by pixel in numpy
+    R, t = T_wc[:3, :3].numpy().astype(np.float64), T_wc[:3, 3].numpy().astype(np.float64)
+    means = static.means.detach().numpy().astype(np.float64)
+    points_c = (means - t) @ R
+    u = K.fx * points_c[:, 0] / points_c[:, 2] + K.cx
+    v = K.fy * points_c[:, 1] / points_c[:, 2] + K.cy
+    ui, vi = np.round(u).astype(int), np.round(v).astype(int)
+    np.testing.assert_allclose(u, ui, atol=1e-3)
+    np.testing.assert_allclose(v, vi, atol=1e-3)
+    depth = obs.depth.numpy()
+    np.testing.assert_allclose(points_c[:, 2], depth[vi, ui], rtol=1e-5)
+    np.testing.assert_allclose(static.colors.detach().numpy(), obs.rgb.numpy()[vi, ui], atol=1e-6)
+    sigma = np.exp(static.log_scales.detach().numpy())
+    np.testing.assert_allclose(sigma, np.repeat((depth[vi, ui] / 42.0)[:, None], 3, axis=1), rtol=1e-5)
+    np.testing.assert_allclose(torch.sigmoid(static.opacity_logits).detach().numpy(), 0.5, atol=1e-6)
+
+
+def test_downsample_keeps_a_share_and_only_candidates():
+    obs = slanted_frame()
+    candidates = torch.zeros(24, 32, dtype=torch.bool)
+    candidates[:, 16:] = True
+    static = StaticMap("cpu")
+    added = add_pixels(static, obs, torch.eye(4), candidates, 4, 0.5, torch.Generator().manual_seed(3))
+    # 384 candidates, each kept with probability 1/4: mean 96, std 8.5
+    assert 60 < added < 132
+    u = K.fx * static.means[:, 0] / static.means[:, 2] + K.cx
+    assert bool((u > 15.5).all())
+    sigma = torch.exp(static.log_scales[:, 0]).detach()
+    np.testing.assert_allclose(sigma.numpy(), (2.0 * static.means[:, 2] / 42.0).detach().numpy(), rtol=1e-5)
+
+
+def test_unobserved_pixels():
+    """Low alpha, or observed surface in front of the rendered one by more than the margin."""
+    obs = slanted_frame()
+    alpha = torch.ones(24, 32)
+    alpha[:, :4] = 0.2
+    rendered_depth = obs.depth.clone()
+    rendered_depth[10, 20] += 0.2
+    rendered_depth[11, 20] += 0.05
+    rendered_depth[12, 20] -= 0.2
+    rendered = RenderOutput(torch.zeros(24, 32, 3), rendered_depth * alpha, alpha)
+    unobserved = unobserved_pixels(rendered, obs, 0.5, 0.1)
+    expected = torch.zeros(24, 32, dtype=torch.bool)
+    expected[:, :4] = True
+    expected[10, 20] = True
+    assert torch.equal(unobserved, expected)

@@ -1,0 +1,33 @@
+"""The whole static pipeline with its default settings on a 64x48 synthetic sequence."""
+
+import pytest
+
+from d2gslam_warp.config import load_config
+from d2gslam_warp.run import run
+
+PIXEL_AT_2M = 2.0 / 51.2
+"""Width, metres, of one pixel of the 64x48 synthetic camera (f = 51.2 px) at the scene's typical 2 m."""
+
+
+@pytest.fixture(scope="module")
+def default_run(static_synthetic, tmp_path_factory):
+    out = tmp_path_factory.mktemp("slam") / "out"
+    return run(load_config(None, ["run.progress=false", "data.max_frames=12"]), static_synthetic, out)
+
+
+def test_tracks_every_frame_to_a_fraction_of_a_pixel(default_run):
+    """The trajectory error bound is a quarter of a pixel's footprint at the scene depth (about 1 cm):
+    render-based tracking aligns images, so its error scales with the pixel footprint; at 64x48 a
+    pixel is ten times wider than at 640x480, where the target is 0.5 cm."""
+    metrics = default_run
+    assert metrics["frames_matched"] == 12
+    assert metrics["tracking_failures"] == 0
+    assert metrics["ate_rmse_m"] < 0.25 * PIXEL_AT_2M, metrics["ate_rmse_m"]
+
+
+def test_map_reproduces_the_keyframes(default_run):
+    """Exact synthetic depth: rendered depth within 1 cm and colour well above the untrained map."""
+    metrics = default_run
+    assert metrics["keyframe_depth_l1_m"] < 0.01, metrics["keyframe_depth_l1_m"]
+    assert metrics["keyframe_psnr_db"] > 28.0, metrics["keyframe_psnr_db"]
+    assert 0 < metrics["gaussians"] <= 64 * 48 * metrics["keyframes"]
