@@ -104,6 +104,8 @@ class MappingConfig:
     prune_opacity: float = doc("Gaussians whose opacity falls below this are removed.", 0.005)
     prune_scale: float = doc("Gaussians whose largest std-dev exceeds this are removed, metres.", 0.5)
     initial_opacity: float = doc("Opacity of a new Gaussian.", 0.5)
+    max_gaussians: int = doc("Largest map size: a keyframe adds at most the room left, a random subset of its "
+                             "new pixels.", 500000)
 
 
 @dataclass
@@ -253,7 +255,8 @@ def validate_optimisation(config: Config) -> None:
         ("tracking", t, ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth"),
          lambda v: v >= 0, "must be >= 0"),
         ("tracking", t, ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        ("mapping", m, ("init_downsample", "expand_downsample", "keyframe_every"), lambda v: v >= 1, "must be >= 1"),
+        ("mapping", m, ("init_downsample", "expand_downsample", "keyframe_every", "max_gaussians"), lambda v: v >= 1,
+         "must be >= 1"),
         ("mapping", m, ("iterations", "window", "keyframe_translation", "keyframe_rotation", "new_surface_margin",
                         "lambda_color", "lambda_depth", "lr_means", "lr_scales", "lr_rotation", "lr_opacity",
                         "lr_color", "prune_opacity"), lambda v: v >= 0, "must be >= 0"),

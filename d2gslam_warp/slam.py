@@ -89,7 +89,8 @@ class StaticSlam:
             synchronize(self.device)
             t1 = time.perf_counter()
             add_pixels(self.map, obs, se3_inverse(T_cw), torch.ones_like(obs.depth, dtype=torch.bool),
-                       effective_downsample(m.init_downsample, obs), m.initial_opacity, self.generator)
+                       effective_downsample(m.init_downsample, obs), m.initial_opacity, self.generator,
+                       m.max_gaussians)
             keyframe = True
         else:
             T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
@@ -126,5 +127,5 @@ class StaticSlam:
             return False
         candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin)
         add_pixels(self.map, obs, se3_inverse(T_cw), candidates, effective_downsample(m.expand_downsample, obs),
-                   m.initial_opacity, self.generator)
+                   m.initial_opacity, self.generator, max(0, m.max_gaussians - len(self.map)))
         return True

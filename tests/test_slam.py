@@ -31,3 +31,12 @@ def test_map_reproduces_the_keyframes(default_run):
     assert metrics["keyframe_depth_l1_m"] < 0.01, metrics["keyframe_depth_l1_m"]
     assert metrics["keyframe_psnr_db"] > 28.0, metrics["keyframe_psnr_db"]
     assert 0 < metrics["gaussians"] <= 64 * 48 * metrics["keyframes"]
+
+
+def test_map_size_stays_within_max_gaussians(static_synthetic, tmp_path):
+    """Every frame a keyframe, a cap far below one frame's pixels: the map never exceeds it."""
+    config = load_config(None, ["run.progress=false", "data.max_frames=5", "tracking.iterations=3",
+                                "mapping.iterations=3", "mapping.keyframe_every=1", "mapping.max_gaussians=400"])
+    metrics = run(config, static_synthetic, tmp_path / "out")
+    assert metrics["keyframes"] == 5
+    assert 0 < metrics["gaussians_max"] <= 400

@@ -9,7 +9,7 @@ from d2gslam_warp.render.types import RenderOutput
 
 
 def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample: int,
-               opacity: float, generator: torch.Generator) -> int:
+               opacity: float, generator: torch.Generator, limit: int | None = None) -> int:
     """Back-project a random 1/``downsample`` share of the candidate pixels into new Gaussians.
 
     Each new Gaussian sits at its pixel's depth, takes the pixel's colour, and is isotropic with a
@@ -26,6 +26,7 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
         downsample: keep one candidate in this many, chosen at random.
         opacity: initial opacity.
         generator: random source (on the CPU) of the subsampling.
+        limit: add at most this many (a random subset of the kept pixels); None: no limit.
 
     Returns:
         The number of Gaussians added.
@@ -34,6 +35,9 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
     valid = candidates & (obs.depth > 0)
     chosen = torch.rand(valid.shape, generator=generator).to(valid.device) < 1.0 / downsample
     v, u = torch.nonzero(valid & chosen, as_tuple=True)
+    if limit is not None and len(v) > limit:
+        keep = torch.randperm(len(v), generator=generator)[:limit].to(v.device)
+        v, u = v[keep], u[keep]
     if len(v) == 0:
         return 0
     z = obs.depth[v, u]

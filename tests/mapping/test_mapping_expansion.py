@@ -57,10 +57,21 @@ def test_downsample_keeps_a_share_and_only_candidates():
     added = add_pixels(static, obs, torch.eye(4), candidates, 4, 0.5, torch.Generator().manual_seed(3))
     # 384 candidates, each kept with probability 1/4: mean 96, std 8.5
     assert 60 < added < 132
-    u = K.fx * static.means[:, 0] / static.means[:, 2] + K.cx
+    u = K.fx * static.means[:, 0].detach() / static.means[:, 2].detach() + K.cx
     assert bool((u > 15.5).all())
     sigma = torch.exp(static.log_scales[:, 0]).detach()
     np.testing.assert_allclose(sigma.numpy(), (2.0 * static.means[:, 2] / 42.0).detach().numpy(), rtol=1e-5)
+
+
+def test_limit_takes_a_random_subset():
+    obs = slanted_frame()
+    static = StaticMap("cpu")
+    assert add_pixels(static, obs, torch.eye(4), obs.depth > 0, 1, 0.5, torch.Generator(), limit=10) == 10
+    assert add_pixels(static, obs, torch.eye(4), obs.depth > 0, 1, 0.5, torch.Generator(), limit=0) == 0
+    assert len(static) == 10
+    means = static.means.detach()
+    v = K.fy * means[:, 1] / means[:, 2] + K.cy
+    assert float(v.max() - v.min()) > 5.0  # spread over the image, not the first rows
 
 
 def test_unobserved_pixels():
