@@ -11,7 +11,7 @@ import torch
 import warp as wp
 
 from d2gslam_warp.kernels.raster import binning, composite, gaussians, project
-from d2gslam_warp.render._warp import array, torch_stream, view, warp_device
+from d2gslam_warp.warp_interop import array, torch_stream, view, warp_device
 
 TILE_SIZE = 16
 

@@ -1,0 +1,89 @@
+"""Connected components of a binary image, with per-component area, centroid and bounding box.
+
+The labelling runs in Warp (``d2gslam_warp.kernels.ccl``) on the tensor's device, CPU or CUDA;
+labels and statistics come back as torch tensors on that device.
+"""
+
+from dataclasses import dataclass
+
+import torch
+import warp as wp
+import warp.utils
+from torch import Tensor
+
+from d2gslam_warp.kernels import ccl
+from d2gslam_warp.warp_interop import array, torch_stream, view, warp_device
+
+
+@dataclass
+class Components:
+    """The components of one binary image of size H x W.
+
+    Attributes:
+        labels: [H, W] int32, 0 on the background, 1..K on the components, numbered in raster
+            order of each component's first pixel.
+        area: [K] int32 pixels per component (component k has label k + 1).
+        centroid: [K, 2] float64 mean pixel (x, y), pixel centres at integers.
+        box: [K, 4] int32 inclusive bounding box (x_min, y_min, x_max, y_max).
+        rounds: hook-and-compress rounds the labelling took.
+    """
+
+    labels: Tensor
+    area: Tensor
+    centroid: Tensor
+    box: Tensor
+    rounds: int
+
+    @property
+    def count(self) -> int:
+        """Number of components K."""
+        return int(self.area.shape[0])
+
+
+def check_mask(mask: Tensor, connectivity: int) -> None:
+    if mask.dim() != 2 or mask.dtype not in (torch.bool, torch.uint8):
+        raise ValueError(f"mask: expected a [H, W] bool or uint8 tensor, got {tuple(mask.shape)} {mask.dtype}")
+    if connectivity not in (4, 8):
+        raise ValueError(f"connectivity: must be 4 or 8, got {connectivity}")
+
+
+def connected_components(mask: Tensor, connectivity: int = 8) -> Components:
+    """Label the connected foreground regions of ``mask``.
+
+    Args:
+        mask: [H, W] bool (or uint8, nonzero = foreground) on any device.
+        connectivity: 4 (edge neighbours) or 8 (edge and corner neighbours).
+    """
+    check_mask(mask, connectivity)
+    device = mask.device
+    m = (mask != 0).to(torch.uint8).contiguous()
+    height, width = m.shape
+    n = height * width
+    i32 = dict(dtype=torch.int32, device=device)
+    parent = torch.empty(n, **i32)
+    changed = torch.zeros(1, **i32)
+    is_root = torch.empty(n, **i32)
+    rank = torch.empty(n, **i32)
+    labels = torch.empty(n, **i32)
+    rounds = 0
+    with torch_stream(device):
+        wd = warp_device(m)
+        wp.launch(ccl.init_parents_kernel, dim=(height, width), inputs=[view(m)], outputs=[view(parent)], device=wd)
+        while True:
+            rounds += 1
+            changed.zero_()
+            wp.launch(ccl.hook_kernel, dim=(height, width), inputs=[view(m), int(connectivity == 8), view(parent),
+                                                                   view(changed)], device=wd)
+            wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], device=wd)
+            if int(changed.item()) == 0:
+                break
+        wp.launch(ccl.mark_roots_kernel, dim=n, inputs=[view(parent)], outputs=[view(is_root)], device=wd)
+        warp.utils.array_scan(array(is_root), array(rank), inclusive=False)
+        count = int(rank[-1] + is_root[-1]) if n > 0 else 0
+        area = torch.zeros(count, **i32)
+        sum_xy = torch.zeros((count, 2), dtype=torch.float64, device=device)
+        box = torch.tensor([width, height, -1, -1], **i32).repeat(count, 1)
+        wp.launch(ccl.label_and_measure_kernel, dim=n, inputs=[view(parent), view(rank), width],
+                  outputs=[view(labels), view(area), view(sum_xy), view(box)], device=wd)
+    centroid = sum_xy / area[:, None].to(torch.float64)
+    return Components(labels.reshape(height, width), area, centroid, box, rounds)

@@ -1,0 +1,114 @@
+"""Connected-component labelling of a binary image by hooking and pointer jumping (union-find in parallel).
+
+Every foreground pixel ``p`` (linear index ``y W + x``) holds a parent index with
+``parent[p] <= p``; following parents ends at a root, the smallest index of the pixels hooked so
+far. One round: every pixel finds its root and the roots of its 4- or 8-neighbours and hooks the
+larger root under the smaller one with an atomic min, then every pixel jumps its parent to its
+root. Parents only ever decrease, so the rounds end; they end when no two adjacent foreground
+pixels have different roots, at which point each component has one root: its first pixel in
+raster order. Background pixels hold -1.
+"""
+
+import warp as wp
+
+
+@wp.func
+def find_root(parent: wp.array(dtype=wp.int32), p: wp.int32) -> wp.int32:
+    """Follow parents from ``p`` to a pixel that is its own parent."""
+    r = p
+    while parent[r] != r:
+        r = parent[r]
+    return r
+
+
+@wp.func
+def hook(parent: wp.array(dtype=wp.int32), changed: wp.array(dtype=wp.int32), p: wp.int32, q: wp.int32):
+    """Join the trees of pixels ``p`` and ``q``: the larger root points to the smaller one."""
+    rp = find_root(parent, p)
+    rq = find_root(parent, q)
+    if rp != rq:
+        wp.atomic_min(parent, wp.max(rp, rq), wp.min(rp, rq))
+        changed[0] = 1
+
+
+@wp.kernel(enable_backward=False)
+def init_parents_kernel(
+    mask: wp.array2d(dtype=wp.uint8),  # [H, W] 1 = foreground
+    parent: wp.array(dtype=wp.int32),  # out [H W] own index on foreground, -1 on background
+):
+    y, x = wp.tid()
+    p = y * mask.shape[1] + x
+    if mask[y, x] != wp.uint8(0):
+        parent[p] = p
+    else:
+        parent[p] = -1
+
+
+@wp.kernel(enable_backward=False)
+def hook_kernel(
+    mask: wp.array2d(dtype=wp.uint8),  # [H, W]
+    eight: int,  # 1: 8-connectivity, 0: 4-connectivity
+    parent: wp.array(dtype=wp.int32),  # [H W] in/out
+    changed: wp.array(dtype=wp.int32),  # [1] set to 1 when any pair of roots was joined
+):
+    """Hook each pixel with its neighbours to the left and above (and, with 8-connectivity, the two
+    upper diagonals): every adjacent pair is visited once, from its later pixel."""
+    y, x = wp.tid()
+    w = mask.shape[1]
+    if mask[y, x] == wp.uint8(0):
+        return
+    p = y * w + x
+    if x > 0 and mask[y, x - 1] != wp.uint8(0):
+        hook(parent, changed, p, p - 1)
+    if y > 0 and mask[y - 1, x] != wp.uint8(0):
+        hook(parent, changed, p, p - w)
+    if eight != 0 and y > 0:
+        if x > 0 and mask[y - 1, x - 1] != wp.uint8(0):
+            hook(parent, changed, p, p - w - 1)
+        if x + 1 < w and mask[y - 1, x + 1] != wp.uint8(0):
+            hook(parent, changed, p, p - w + 1)
+
+
+@wp.kernel(enable_backward=False)
+def compress_kernel(parent: wp.array(dtype=wp.int32)):  # [H W] in/out
+    """Point every foreground pixel straight at its current root."""
+    p = wp.tid()
+    if parent[p] >= 0:
+        parent[p] = find_root(parent, p)
+
+
+@wp.kernel(enable_backward=False)
+def mark_roots_kernel(
+    parent: wp.array(dtype=wp.int32),  # [H W] compressed
+    is_root: wp.array(dtype=wp.int32),  # out [H W] 1 where a pixel is its component's root
+):
+    p = wp.tid()
+    is_root[p] = wp.where(parent[p] == p, 1, 0)
+
+
+@wp.kernel(enable_backward=False)
+def label_and_measure_kernel(
+    parent: wp.array(dtype=wp.int32),  # [H W] compressed
+    root_rank: wp.array(dtype=wp.int32),  # [H W] exclusive prefix sum of is_root
+    width: int,
+    labels: wp.array(dtype=wp.int32),  # out [H W] 0 background, 1..K components in order of their first pixel
+    area: wp.array(dtype=wp.int32),  # [K] zeroed before; pixels per component
+    sum_xy: wp.array2d(dtype=wp.float64),  # [K, 2] zeroed before; sums of pixel x and y
+    box: wp.array2d(dtype=wp.int32),  # [K, 4] (x_min, y_min, x_max, y_max), set to (W, H, -1, -1) before
+):
+    p = wp.tid()
+    r = parent[p]
+    if r < 0:
+        labels[p] = 0
+        return
+    k = root_rank[r]
+    labels[p] = k + 1
+    x = p % width
+    y = p // width
+    wp.atomic_add(area, k, 1)
+    wp.atomic_add(sum_xy, k, 0, wp.float64(x))
+    wp.atomic_add(sum_xy, k, 1, wp.float64(y))
+    wp.atomic_min(box, k, 0, x)
+    wp.atomic_min(box, k, 1, y)
+    wp.atomic_max(box, k, 2, x)
+    wp.atomic_max(box, k, 3, y)
