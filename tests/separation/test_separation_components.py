@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 import torch
-
 from conftest import DEVICES
+
 from d2gslam_warp.separation.components import connected_components
 
 
@@ -65,7 +65,8 @@ CASES = masks()
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_matches_opencv(name, connectivity, device):
     mask = CASES[name]
-    count, cv_labels, stats, cv_centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=connectivity)
+    count, cv_labels, stats, cv_centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8),
+                                                                             connectivity=connectivity)
     out = connected_components(torch.from_numpy(mask).to(device), connectivity)
     labels = out.labels.cpu().numpy()
     assert out.count == count - 1
