@@ -1,0 +1,70 @@
+"""Per-pixel depth residuals of the dynamic detector (paper Sec. 3.B).
+
+Geometry-consistency residual ``R_g`` (backward lookup): every current pixel with depth is lifted
+to 3D, moved into the previous camera by the predicted relative pose and compared, in depth along
+the previous camera's axis, with the previous depth image at the pixel it projects to (nearest
+pixel, so no value mixes two surfaces at a depth edge). A backward lookup puts the residual on the
+current frame's pixel grid with one value per pixel and no write conflicts, which a forward splat
+of the previous frame would need a z-buffer for. A moving object shows up twice: where it is now
+(its points land on a different surface in the previous frame) and where it was (the uncovered
+background lands behind the object's previous depth). Pixels without a residual (no current or
+previous depth, a projection outside the previous image or behind its camera) are marked invalid.
+
+Prediction residual ``R_p``: the current depth against the depth rendered from the static map at
+the predicted pose, where the map covers the pixel (rendered alpha above a threshold).
+"""
+
+import warp as wp
+
+
+@wp.kernel(enable_backward=False)
+def geometric_residual_kernel(
+    depth: wp.array2d(dtype=wp.float32),  # [H, W] current depth, metres, 0 = none
+    depth_prev: wp.array2d(dtype=wp.float32),  # [H, W] previous depth, metres, 0 = none
+    T_pc: wp.mat44,  # current camera -> previous camera
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    residual: wp.array2d(dtype=wp.float32),  # out [H, W] |z_prev - D_prev(pi(x))|, metres; 0 where invalid
+    valid: wp.array2d(dtype=wp.uint8),  # out [H, W] 1 where the residual exists
+):
+    y, x = wp.tid()
+    residual[y, x] = 0.0
+    valid[y, x] = wp.uint8(0)
+    z = depth[y, x]
+    if not (z > 0.0):
+        return
+    p_c = wp.vec3((float(x) - cx) / fx * z, (float(y) - cy) / fy * z, z)
+    p_p = wp.transform_point(T_pc, p_c)
+    if not (p_p[2] > 0.0):
+        return
+    u = wp.round(fx * p_p[0] / p_p[2] + cx)
+    v = wp.round(fy * p_p[1] / p_p[2] + cy)
+    if u < 0.0 or v < 0.0 or u > float(depth_prev.shape[1] - 1) or v > float(depth_prev.shape[0] - 1):
+        return
+    z_prev = depth_prev[int(v), int(u)]
+    if not (z_prev > 0.0):
+        return
+    residual[y, x] = wp.abs(p_p[2] - z_prev)
+    valid[y, x] = wp.uint8(1)
+
+
+@wp.kernel(enable_backward=False)
+def prediction_residual_kernel(
+    depth: wp.array2d(dtype=wp.float32),  # [H, W] current depth, metres, 0 = none
+    rendered_depth: wp.array2d(dtype=wp.float32),  # [H, W] alpha-weighted rendered depth, metres
+    alpha: wp.array2d(dtype=wp.float32),  # [H, W] rendered alpha
+    min_alpha: float,
+    residual: wp.array2d(dtype=wp.float32),  # out [H, W] |D - rendered_depth / alpha|, metres; 0 where invalid
+    valid: wp.array2d(dtype=wp.uint8),  # out [H, W] 1 where the residual exists
+):
+    y, x = wp.tid()
+    z = depth[y, x]
+    a = alpha[y, x]
+    if z > 0.0 and a > min_alpha:
+        residual[y, x] = wp.abs(z - rendered_depth[y, x] / a)
+        valid[y, x] = wp.uint8(1)
+    else:
+        residual[y, x] = 0.0
+        valid[y, x] = wp.uint8(0)
