@@ -1,0 +1,37 @@
+"""Prompts for the mask refiner (paper Sec. 3.B): coarse regions and boxes confirmed by the detector.
+
+A point prompt is the centroid of a connected component of the coarse dynamic regions (R_p above
+tau_d) that shares at least one pixel with a dynamic detector component; a box prompt is a
+detector box that contains at least one pixel of a dynamic detector component. Prompts failing
+the test sit on map or pose errors, or on objects that do not move.
+"""
+
+import torch
+from torch import Tensor
+
+from d2gslam_warp.separation.components import Components
+
+
+def touching_components(components: Components, region: Tensor) -> Tensor:
+    """[K] bool components with at least one pixel in ``region`` [H, W] bool."""
+    hit = torch.zeros(components.count + 1, dtype=torch.bool, device=region.device)
+    hit[components.labels[region].long()] = True
+    return hit[1:]
+
+
+def point_prompts(coarse: Components, detector_mask: Tensor) -> Tensor:
+    """[P, 2] float64 (x, y) centroids of the coarse components that touch ``detector_mask`` [H, W]."""
+    return coarse.centroid[touching_components(coarse, detector_mask)]
+
+
+def boxes_touching(boxes: Tensor, detector_mask: Tensor) -> Tensor:
+    """[B] bool boxes [B, 4] (x_min, y_min, x_max, y_max, inclusive pixels, clipped to the image)
+    that contain at least one pixel of ``detector_mask`` [H, W] bool."""
+    height, width = detector_mask.shape
+    integral = torch.zeros((height + 1, width + 1), dtype=torch.int64, device=detector_mask.device)
+    integral[1:, 1:] = detector_mask.long().cumsum(0).cumsum(1)
+    b = boxes.round().long()
+    x0, y0 = b[:, 0].clamp(0, width), b[:, 1].clamp(0, height)
+    x1, y1 = (b[:, 2] + 1).clamp(0, width), (b[:, 3] + 1).clamp(0, height)
+    inside = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    return (inside > 0) & (x1 > x0) & (y1 > y0)
