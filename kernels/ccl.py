@@ -1,5 +1,9 @@
 """Connected-component labelling of a binary image by hooking and pointer jumping (union-find in parallel).
 
+Optionally two neighbouring foreground pixels are connected only where a depth image is
+continuous between them (relative step at most ``max_step``), which splits touching objects at
+depth edges: the mask refiner grows prompts into objects this way.
+
 Every foreground pixel ``p`` (linear index ``y W + x``) holds a parent index with
 ``parent[p] <= p``; following parents ends at a root, the smallest index of the pixels hooked so
 far. One round: every pixel finds its root and the roots of its 4- or 8-neighbours and hooks the
@@ -22,8 +26,23 @@ def find_root(parent: wp.array(dtype=wp.int32), p: wp.int32) -> wp.int32:
 
 
 @wp.func
-def hook(parent: wp.array(dtype=wp.int32), changed: wp.array(dtype=wp.int32), p: wp.int32, q: wp.int32):
-    """Join the trees of pixels ``p`` and ``q``: the larger root points to the smaller one."""
+def depth_continuous(depth: wp.array(dtype=wp.float32), max_step: float, p: wp.int32, q: wp.int32) -> bool:
+    """Whether the depths of pixels ``p`` and ``q`` differ by at most ``max_step`` times the nearer
+    one (always true for ``max_step <= 0``, which switches the test off)."""
+    if max_step <= 0.0:
+        return True
+    a = depth[p]
+    b = depth[q]
+    return wp.abs(a - b) <= max_step * wp.min(a, b)
+
+
+@wp.func
+def hook(parent: wp.array(dtype=wp.int32), changed: wp.array(dtype=wp.int32), depth: wp.array(dtype=wp.float32),
+         max_step: float, p: wp.int32, q: wp.int32):
+    """Join the trees of pixels ``p`` and ``q`` when their depths are continuous: the larger root
+    points to the smaller one."""
+    if not depth_continuous(depth, max_step, p, q):
+        return
     rp = find_root(parent, p)
     rq = find_root(parent, q)
     if rp != rq:
@@ -48,6 +67,8 @@ def init_parents_kernel(
 def hook_kernel(
     mask: wp.array2d(dtype=wp.uint8),  # [H, W]
     eight: int,  # 1: 8-connectivity, 0: 4-connectivity
+    depth: wp.array(dtype=wp.float32),  # [H W] depth, metres, read only when max_step > 0
+    max_step: float,  # neighbours join only across a relative depth step up to this; <= 0: always
     parent: wp.array(dtype=wp.int32),  # [H W] in/out
     changed: wp.array(dtype=wp.int32),  # [1] set to 1 when any pair of roots was joined
 ):
@@ -59,14 +80,14 @@ def hook_kernel(
         return
     p = y * w + x
     if x > 0 and mask[y, x - 1] != wp.uint8(0):
-        hook(parent, changed, p, p - 1)
+        hook(parent, changed, depth, max_step, p, p - 1)
     if y > 0 and mask[y - 1, x] != wp.uint8(0):
-        hook(parent, changed, p, p - w)
+        hook(parent, changed, depth, max_step, p, p - w)
     if eight != 0 and y > 0:
         if x > 0 and mask[y - 1, x - 1] != wp.uint8(0):
-            hook(parent, changed, p, p - w - 1)
+            hook(parent, changed, depth, max_step, p, p - w - 1)
         if x + 1 < w and mask[y - 1, x + 1] != wp.uint8(0):
-            hook(parent, changed, p, p - w + 1)
+            hook(parent, changed, depth, max_step, p, p - w + 1)
 
 
 @wp.kernel(enable_backward=False)

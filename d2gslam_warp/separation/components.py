@@ -47,14 +47,22 @@ def check_mask(mask: Tensor, connectivity: int) -> None:
         raise ValueError(f"connectivity: must be 4 or 8, got {connectivity}")
 
 
-def connected_components(mask: Tensor, connectivity: int = 8) -> Components:
+def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | None = None,
+                         max_depth_step: float = 0.0) -> Components:
     """Label the connected foreground regions of ``mask``.
 
     Args:
         mask: [H, W] bool (or uint8, nonzero = foreground) on any device.
         connectivity: 4 (edge neighbours) or 8 (edge and corner neighbours).
+        depth: optional [H, W] float32 depth, metres, on the mask's device; with it, neighbours
+            are connected only where their depths differ by at most ``max_depth_step`` times the
+            nearer one.
+        max_depth_step: relative depth step, used with ``depth`` (> 0).
     """
     check_mask(mask, connectivity)
+    if depth is not None and (depth.shape != mask.shape or depth.dtype != torch.float32 or not max_depth_step > 0):
+        raise ValueError(f"depth: expected [H, W] float32 like the mask with max_depth_step > 0, got "
+                         f"{tuple(depth.shape)} {depth.dtype} and {max_depth_step}")
     device = mask.device
     m = (mask != 0).to(torch.uint8).contiguous()
     height, width = m.shape
@@ -66,14 +74,19 @@ def connected_components(mask: Tensor, connectivity: int = 8) -> Components:
     rank = torch.empty(n, **i32)
     labels = torch.empty(n, **i32)
     rounds = 0
+    if depth is None:
+        depth_flat, step = torch.zeros(1, dtype=torch.float32, device=device), 0.0
+    else:
+        depth_flat, step = depth.contiguous().reshape(-1), float(max_depth_step)
     with torch_stream(device):
         wd = warp_device(m)
         wp.launch(ccl.init_parents_kernel, dim=(height, width), inputs=[view(m)], outputs=[view(parent)], device=wd)
         while True:
             rounds += 1
             changed.zero_()
-            wp.launch(ccl.hook_kernel, dim=(height, width), inputs=[view(m), int(connectivity == 8), view(parent),
-                                                                   view(changed)], device=wd)
+            wp.launch(ccl.hook_kernel, dim=(height, width),
+                      inputs=[view(m), int(connectivity == 8), view(depth_flat), step, view(parent), view(changed)],
+                      device=wd)
             wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], device=wd)
             if int(changed.item()) == 0:
                 break

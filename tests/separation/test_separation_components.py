@@ -102,3 +102,43 @@ def test_spiral_is_one_long_component():
 def test_rejects_bad_input(bad, connectivity, message):
     with pytest.raises(ValueError, match=message):
         connected_components(bad, connectivity)
+
+
+def graph_reference(mask: np.ndarray, depth: np.ndarray, step: float, connectivity: int) -> np.ndarray:
+    """Component index per pixel from scipy's graph components over the edges the docstring allows."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as graph_components
+
+    h, w = mask.shape
+    index = np.arange(h * w).reshape(h, w)
+    offsets = [(0, 1), (1, 0)] + ([(1, 1), (1, -1)] if connectivity == 8 else [])
+    rows, cols = [], []
+    for dy, dx in offsets:
+        y0, y1 = 0, h - dy
+        x0, x1 = max(0, -dx), w - max(0, dx)
+        a = (slice(y0, y1), slice(x0, x1))
+        b = (slice(y0 + dy, y1 + dy), slice(x0 + dx, x1 + dx))
+        ok = mask[a] & mask[b] & (np.abs(depth[a] - depth[b]) <= step * np.minimum(depth[a], depth[b]))
+        rows.append(index[a][ok])
+        cols.append(index[b][ok])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(h * w, h * w))
+    return graph_components(graph, directed=False)[1].reshape(h, w)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_depth_edges_split_components(connectivity, device):
+    """With a depth image, neighbours join only across small relative depth steps (scipy reference)."""
+    rng = np.random.default_rng(5)
+    yy, xx = np.mgrid[0:48, 0:64]
+    depth = np.where(xx + 0.5 * yy < 40, 1.0, 1.3) + 0.004 * rng.standard_normal((48, 64))
+    depth = np.where((xx - 45) ** 2 + (yy - 12) ** 2 < 60, 0.8, depth).astype(np.float32)
+    mask = rng.random((48, 64)) < 0.8
+    out = connected_components(torch.from_numpy(mask).to(device), connectivity,
+                               torch.from_numpy(depth).to(device), 0.02)
+    labels = out.labels.cpu().numpy()
+    reference = graph_reference(mask, depth.astype(np.float64), 0.02, connectivity)
+    pairs = np.unique(np.stack([labels[mask], reference[mask]], axis=1), axis=0)
+    assert len(pairs) == out.count == len(np.unique(reference[mask]))
+    assert out.count > connected_components(torch.from_numpy(mask), connectivity).count
