@@ -2,8 +2,8 @@
 
 import pytest
 import torch
-
 from conftest import DEVICES
+
 from d2gslam_warp.separation.refine import dilate, grow_prompts, in_front_of_map
 
 
