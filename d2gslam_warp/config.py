@@ -109,6 +109,23 @@ class MappingConfig:
 
 
 @dataclass
+class SeparationConfig:
+    """Geometric-prompt dynamic separation (paper Sec. 3.B) with the weight-free refiner."""
+
+    enabled: bool = doc("Detect moving content and keep it out of tracking and static mapping.", True)
+    geometric_threshold: float = doc("R_g above this counts as inconsistent, metres.", 0.2)
+    min_area: float = doc("sigma_d: a frame holds moving content when an inconsistent region is larger "
+                          "than this many pixels (at 640x480; scaled with the image area).", 400.0)
+    coarse_threshold: float = doc("tau_d: R_p above this marks coarse dynamic regions, metres.", 0.5)
+    min_alpha: float = doc("R_p only where the static map renders alpha above this.", 0.5)
+    front_margin: float = doc("The refiner grows over pixels nearer than the static map by more than this, "
+                              "metres (or not covered by it).", 0.05)
+    depth_step: float = doc("The refiner steps between neighbours whose depths differ by at most this "
+                            "share of the nearer one.", 0.05)
+    dilation: int = doc("Grow the final mask by this many pixels (at 640x480; scaled with the image width).", 4)
+
+
+@dataclass
 class RunConfig:
     """Where and how the run executes."""
 
@@ -125,6 +142,8 @@ class Config:
     camera: CameraConfig = field(default_factory=CameraConfig, metadata={"help": "Camera intrinsics."})
     tracking: TrackingConfig = field(default_factory=TrackingConfig, metadata={"help": "Camera tracking."})
     mapping: MappingConfig = field(default_factory=MappingConfig, metadata={"help": "Static mapping."})
+    separation: SeparationConfig = field(default_factory=SeparationConfig,
+                                         metadata={"help": "Dynamic/static separation."})
     run: RunConfig = field(default_factory=RunConfig, metadata={"help": "Execution."})
 
 
@@ -248,7 +267,7 @@ def apply_override(tree: dict[str, Any], assignment: str) -> None:
 
 
 def validate_optimisation(config: Config) -> None:
-    """Ranges of the tracking and mapping keys."""
+    """Ranges of the tracking, mapping and separation keys."""
     t, m = config.tracking, config.mapping
     rules = [
         ("tracking", t, ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
@@ -264,6 +283,13 @@ def validate_optimisation(config: Config) -> None:
          "must be in [0, 1]"),
         ("mapping", m, ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
         ("mapping", m, ("prune_scale",), lambda v: v > 0, "must be positive"),
+    ]
+    sep = config.separation
+    rules += [
+        ("separation", sep, ("geometric_threshold", "min_area", "coarse_threshold", "front_margin", "dilation"),
+         lambda v: v >= 0, "must be >= 0"),
+        ("separation", sep, ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
+        ("separation", sep, ("depth_step",), lambda v: v > 0, "must be positive"),
     ]
     for section, values, keys, ok, rule in rules:
         for key in keys:

@@ -6,8 +6,10 @@ was empty):
 * ``OUT/config.yaml``: the fully resolved config.
 * ``OUT/trajectory.txt``: camera-to-world pose of every input frame, TUM format, rgb timestamps.
 * ``OUT/map/static.ply``: the static Gaussians, standard 3DGS PLY layout.
+* ``OUT/masks/<rgb timestamp>.png``: every frame's motion mask, 8-bit, 255 = moving content.
 * ``OUT/metrics.json``: ATE/RPE when ground truth exists (with the protocol), keyframe render
-  PSNR and depth L1, per-stage timings, Gaussian counts, frames processed.
+  PSNR and depth L1, motion-mask IoU/precision/recall when the data has ground-truth masks
+  (means over the frames with a visible mover), per-stage timings, Gaussian counts, frames processed.
 """
 
 import json
@@ -22,7 +24,9 @@ from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.image import depth_l1, psnr
+from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
+from d2gslam_warp.io.image import write_mask_atomic
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
 from d2gslam_warp.observation import Observation
@@ -80,12 +84,12 @@ def timing_summary(reports: list[FrameReport]) -> dict:
     """Per-stage wall times in milliseconds (mean and median over frames after the first)."""
     later = reports[1:] or reports
     out = {}
-    for stage in ("tracking_ms", "mapping_ms"):
+    for stage in ("separation_ms", "tracking_ms", "mapping_ms"):
         values = [getattr(r, stage) for r in later]
         out[stage] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
-    totals = [r.tracking_ms + r.mapping_ms for r in later]
+    totals = [r.separation_ms + r.tracking_ms + r.mapping_ms for r in later]
     out["frame_ms"] = {"mean": statistics.fmean(totals), "median": statistics.median(totals)}
-    out["first_frame_ms"] = reports[0].tracking_ms + reports[0].mapping_ms
+    out["first_frame_ms"] = reports[0].separation_ms + reports[0].tracking_ms + reports[0].mapping_ms
     return out
 
 
@@ -105,18 +109,27 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     frames = track(sequence, len(sequence), "slam", enabled=config.run.progress,
                    status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
                                   f"tracking loss {reports[-1].tracking_loss:.4f}")
+    masks, scores = [], []
     for frame in frames:
         reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
+        masks.append(reports[-1].dynamic.cpu().numpy())
+        if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
+            scores.append(mask_scores(masks[-1], frame.motion_mask_gt))
     poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
     failures = [i for i, r in enumerate(reports) if r.tracking_failed]
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
-               "size": [sequence.intrinsics.width, sequence.intrinsics.height]}
+               "size": [sequence.intrinsics.width, sequence.intrinsics.height],
+               "frames_with_motion": sum(bool(m.any()) for m in masks)}
+    metrics.update(mean_mask_scores(scores))
     metrics.update(trajectory_metrics(sequence, poses_wc))
     metrics.update(keyframe_render_quality(slam))
     metrics["timings"] = timing_summary(reports)
     (out / "map").mkdir(parents=True, exist_ok=True)
+    (out / "masks").mkdir()
+    for timestamp, mask in zip(sequence.timestamps, masks):
+        write_mask_atomic(out / "masks" / f"{timestamp:.6f}.png", mask)
     write_text_atomic(out / "config.yaml", dump_config(config))
     write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
     m = slam.map

@@ -1,8 +1,9 @@
-"""The per-frame pipeline on static scenes: track against the map, then map on keyframes.
+"""The per-frame pipeline: separate moving content, track against the static map, map on keyframes.
 
-Frame 0 fixes the world frame (its camera-to-world pose is the identity) and seeds the map.
-Every later frame: constant-velocity prediction, render-based tracking, and, when it is a
-keyframe, map expansion where the map does not explain the frame, keyframe optimisation and
+Frame 0 fixes the world frame (its camera-to-world pose is the identity) and seeds the map
+(it is taken to be static). Every later frame: constant-velocity prediction, the motion mask at
+the predicted pose, render-based tracking on the static pixels, and, when it is a keyframe, map
+expansion where the map does not explain the frame's static pixels, keyframe optimisation and
 pruning.
 """
 
@@ -22,6 +23,7 @@ from d2gslam_warp.mapping.keyframes import is_keyframe
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
+from d2gslam_warp.separation.motion_mask import MotionMask, motion_mask, no_motion
 from d2gslam_warp.tracking.track import track
 
 
@@ -32,7 +34,8 @@ class FrameReport:
     Attributes:
         T_wc: [4, 4] float32 estimated camera-to-world pose (detached, on the compute device).
         keyframe: whether the frame became a keyframe.
-        tracking_ms, mapping_ms: wall time of the two stages, milliseconds.
+        dynamic: [H, W] bool motion mask of the frame (on the compute device).
+        separation_ms, tracking_ms, mapping_ms: wall time of the three stages, milliseconds.
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
         tracking_failed: no pixel of the frame could be compared with the map (or the loss was not
@@ -42,6 +45,8 @@ class FrameReport:
 
     T_wc: Tensor
     keyframe: bool
+    dynamic: Tensor
+    separation_ms: float
     tracking_ms: float
     mapping_ms: float
     tracking_iterations: int
@@ -76,6 +81,7 @@ class StaticSlam:
         self.map = StaticMap(self.device)
         self.keyframes: list[Keyframe] = []
         self.poses_wc: list[Tensor] = []
+        self.previous: Observation | None = None
         self.frames_since_keyframe = 0
         self.generator = torch.Generator().manual_seed(config.run.seed)
 
@@ -85,25 +91,28 @@ class StaticSlam:
         t0 = time.perf_counter()
         if not self.poses_wc:
             T_cw = torch.eye(4, device=self.device)
-            iterations, loss, failed = 0, float("nan"), False
-            synchronize(self.device)
-            t1 = time.perf_counter()
+            mask, iterations, loss, failed = no_motion(obs), 0, float("nan"), False
+            t_sep = t1 = time.perf_counter()
             add_pixels(self.map, obs, se3_inverse(T_cw), torch.ones_like(obs.depth, dtype=torch.bool),
                        effective_downsample(m.init_downsample, obs), m.initial_opacity, self.generator,
                        m.max_gaussians)
             keyframe = True
         else:
             T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
-            result = track(self.map, obs, T_cw_pred, self.config.tracking)
+            mask = self.separate(obs, T_cw_pred)
+            synchronize(self.device)
+            t_sep = time.perf_counter()
+            static_pixels = ~mask.dynamic if mask.detected else None
+            result = track(self.map, obs, T_cw_pred, self.config.tracking, static_pixels)
             T_cw, iterations, loss = result.T_cw, result.iterations, result.loss
             failed = result.pixels == 0 or not math.isfinite(loss)
             if failed:
                 T_cw = se3_inverse(self.poses_wc[-1])
             synchronize(self.device)
             t1 = time.perf_counter()
-            keyframe = not failed and self.expand_if_keyframe(obs, T_cw)
+            keyframe = not failed and self.expand_if_keyframe(obs, T_cw, mask)
         if keyframe:
-            self.keyframes.append(Keyframe(obs, T_cw))
+            self.keyframes.append(Keyframe(obs, T_cw, ~mask.dynamic if mask.detected else None))
             optimise_map(self.map, self.keyframes, m, self.generator)
             self.map.prune(m.prune_opacity, m.prune_scale)
             self.frames_since_keyframe = 0
@@ -113,19 +122,30 @@ class StaticSlam:
         t2 = time.perf_counter()
         T_wc = se3_orthonormalize(se3_inverse(T_cw))
         self.poses_wc.append(T_wc)
-        return FrameReport(T_wc, keyframe, (t1 - t0) * 1e3, (t2 - t1) * 1e3, iterations, loss, failed,
-                           len(self.map))
+        self.previous = obs
+        return FrameReport(T_wc, keyframe, mask.dynamic, (t_sep - t0) * 1e3, (t1 - t_sep) * 1e3, (t2 - t1) * 1e3,
+                           iterations, loss, failed, len(self.map))
 
-    def expand_if_keyframe(self, obs: Observation, T_cw: Tensor) -> bool:
-        """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new surface."""
+    def separate(self, obs: Observation, T_cw_pred: Tensor) -> MotionMask:
+        """The frame's motion mask at the predicted pose (none when separation is switched off)."""
+        if not self.config.separation.enabled:
+            return no_motion(obs)
+        T_pc = se3_inverse(self.poses_wc[-1]) @ se3_inverse(T_cw_pred)
+        with torch.no_grad():
+            rendered = render(obs.camera(T_cw_pred), self.map.gaussians())
+        return motion_mask(obs, self.previous, T_pc, rendered, self.config.separation)
+
+    def expand_if_keyframe(self, obs: Observation, T_cw: Tensor, mask: MotionMask) -> bool:
+        """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new
+        static surface."""
         m = self.config.mapping
         with torch.no_grad():
             rendered = render(obs.camera(T_cw), self.map.gaussians())
-        valid = obs.depth > 0
+        valid = (obs.depth > 0) & ~mask.dynamic
         coverage = float((rendered.alpha.detach() > 0.5)[valid].float().mean()) if bool(valid.any()) else 0.0
         if not is_keyframe(T_cw, self.keyframes[-1].T_cw, coverage, self.frames_since_keyframe + 1, m):
             return False
-        candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin)
+        candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin) & ~mask.dynamic
         add_pixels(self.map, obs, se3_inverse(T_cw), candidates, effective_downsample(m.expand_downsample, obs),
                    m.initial_opacity, self.generator, max(0, m.max_gaussians - len(self.map)))
         return True

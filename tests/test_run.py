@@ -2,11 +2,11 @@
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
 from d2gslam_warp.config import load_config
-from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.io.ply import read_gaussians_ply
 from d2gslam_warp.io.trajectory import read_tum_trajectory
@@ -14,18 +14,18 @@ from d2gslam_warp.run import run
 
 
 @pytest.fixture(scope="module")
-def static_run(tmp_path_factory):
-    """A short static synthetic sequence (no movers) through the pipeline with few steps."""
+def static_run(static_synthetic, tmp_path_factory):
+    """The first 8 frames of the static synthetic sequence through the pipeline with few steps."""
     root = tmp_path_factory.mktemp("run")
-    data = generate_synthetic(root / "data", width=64, height=48, frames=8, seed=1, progress=False, movers=False)
-    config = load_config(None, ["tracking.iterations=5", "mapping.iterations=5", "run.progress=false"])
-    metrics = run(config, data, root / "out")
-    return data, root / "out", config, metrics
+    config = load_config(None, ["tracking.iterations=5", "mapping.iterations=5", "run.progress=false",
+                                "data.max_frames=8"])
+    metrics = run(config, static_synthetic, root / "out")
+    return static_synthetic, root / "out", config, metrics
 
 
 def test_contract_files_exist(static_run):
     _, out, _, _ = static_run
-    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "map", "metrics.json", "trajectory.txt"]
+    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "map", "masks", "metrics.json", "trajectory.txt"]
     assert (out / "map" / "static.ply").is_file()
 
 
@@ -38,7 +38,7 @@ def test_trajectory_has_every_frame_at_rgb_timestamps(static_run):
     data, out, _, _ = static_run
     stamps, T_wc = read_tum_trajectory(out / "trajectory.txt")
     sequence = open_tum_sequence(data)
-    np.testing.assert_allclose(stamps, sequence.timestamps, atol=1e-6)
+    np.testing.assert_allclose(stamps, sequence.timestamps[:8], atol=1e-6)
     np.testing.assert_allclose(T_wc[0], np.eye(4), atol=1e-6)
     R = T_wc[:, :3, :3]
     np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.tile(np.eye(3), (len(R), 1, 1)), atol=1e-5)
@@ -55,3 +55,15 @@ def test_metrics_agree_with_files(static_run):
     for key in ("ate_rmse_m", "rpe_trans_m", "keyframe_psnr_db", "keyframe_depth_l1_m"):
         assert np.isfinite(metrics[key]), key
     assert metrics["timings"]["tracking_ms"]["mean"] > 0
+
+
+def test_a_mask_per_frame(static_run):
+    """A static scene: one 8-bit mask per rgb timestamp, all empty, and no mask scores without movers."""
+    data, out, _, metrics = static_run
+    sequence = open_tum_sequence(data)
+    names = sorted(p.name for p in (out / "masks").iterdir())
+    assert names == sorted(f"{t:.6f}.png" for t in sequence.timestamps[:8])
+    for name in names:
+        mask = cv2.imread(str(out / "masks" / name), cv2.IMREAD_UNCHANGED)
+        assert mask.dtype == np.uint8 and mask.shape == (48, 64) and not mask.any()
+    assert metrics["frames_with_motion"] == 0 and metrics["mask_frames"] == 0

@@ -4,7 +4,8 @@ After each new keyframe, ``iterations`` Adam steps: each step renders the new ke
 up to ``window`` earlier keyframes (alternating: the new keyframe every other step, a random
 earlier one otherwise) and minimises ``lambda_c L_c + lambda_d L_d`` with
 ``L_c = (1 - w) L1 + w (1 - SSIM)`` (w = ssim_weight) and ``L_d`` the L1 of the rendered expected
-depth over valid pixels. Learning rates per parameter group from the config.
+depth over valid pixels, both over the keyframe's static pixels only. Learning rates per parameter
+group from the config.
 """
 
 from dataclasses import dataclass
@@ -21,18 +22,27 @@ from d2gslam_warp.render import render
 
 @dataclass
 class Keyframe:
-    """A frame kept for mapping: its observation and world-to-camera pose [4, 4]."""
+    """A frame kept for mapping: its observation, world-to-camera pose [4, 4] and, when moving
+    content was detected, the [H, W] bool pixels of the static scene (None: every pixel)."""
 
     obs: Observation
     T_cw: Tensor
+    static_pixels: Tensor | None = None
 
 
 def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
     """``lambda_c L_c + lambda_d L_d`` of one keyframe rendered from the map."""
     out = render(kf.obs.camera(kf.T_cw), static.gaussians())
-    l1 = (out.color - kf.obs.rgb).abs().mean()
-    l_color = (1.0 - cfg.ssim_weight) * l1 + cfg.ssim_weight * (1.0 - ssim(out.color, kf.obs.rgb))
+    color, target = out.color, kf.obs.rgb
     valid = kf.obs.depth > 0
+    if kf.static_pixels is not None:
+        # pixels of moving content are compared with the render itself: no L1 error there, and SSIM
+        # windows across the mask border see only the static side's mismatch
+        keep = kf.static_pixels[..., None]
+        target = torch.where(keep, target, color.detach())
+        valid = valid & kf.static_pixels
+    l1 = (color - target).abs().mean()
+    l_color = (1.0 - cfg.ssim_weight) * l1 + cfg.ssim_weight * (1.0 - ssim(color, target))
     expected = out.depth / out.alpha.clamp(min=1e-6)
     depth_error = torch.where(valid, (expected - kf.obs.depth).abs(), torch.zeros_like(expected))
     l_depth = depth_error.sum() / valid.sum().clamp(min=1)

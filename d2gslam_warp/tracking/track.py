@@ -3,7 +3,7 @@
 The pose is ``T_cw = exp(xi) T_cw_init`` with a twist ``xi`` (rho, phi) in the camera frame,
 optimised by Adam on ``lambda_c |C - C_obs| + lambda_d |D - D_obs|`` averaged over the pixels
 with valid depth and a rendered alpha above ``min_alpha`` (paper Sec. 3.D, first equation, with
-every pixel static until motion masks exist). ``D`` is the rendered depth divided by alpha, the
+pixels of moving content left out by the motion mask). ``D`` is the rendered depth divided by alpha, the
 expected depth of the visible surface.
 """
 
@@ -60,8 +60,10 @@ def photometric_geometric_loss(obs: Observation, color: Tensor, depth: Tensor, a
     return lambda_color * l_color + lambda_depth * l_depth, n
 
 
-def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingConfig) -> TrackingResult:
+def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingConfig,
+          static_pixels: Tensor | None = None) -> TrackingResult:
     """Refine ``T_cw_init`` [4, 4] (world-to-camera) against the static map; see the module docstring.
+    ``static_pixels`` [H, W] bool, when given, are the only pixels the loss may use (motion masks).
 
     Adam steps on the twist, with the learning rates decaying linearly to a tenth over the
     iterations so the pose settles instead of jittering at the Adam step size; the pose of the
@@ -81,7 +83,7 @@ def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingC
         T_cw = se3_exp(xi * lr) @ T0
         out = render(obs.camera(T_cw), gaussians)
         loss, pixels = photometric_geometric_loss(obs, out.color, out.depth, out.alpha, cfg.min_alpha,
-                                                  cfg.lambda_color, cfg.lambda_depth)
+                                                  cfg.lambda_color, cfg.lambda_depth, static_pixels)
         value = float(loss.detach())
         if pixels == 0 or not math.isfinite(value):
             break

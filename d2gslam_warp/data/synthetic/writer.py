@@ -21,6 +21,7 @@ import numpy as np
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.synthetic.scene import Mover
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.image import write_image
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
 
 DEPTH_SCALE = 5000.0
@@ -75,12 +76,6 @@ def quantise_depth(depth: np.ndarray) -> np.ndarray:
     finite = np.where(np.isfinite(depth), depth, 0.0)
     units = np.rint(finite * DEPTH_SCALE)
     return np.where((units > 0) & (units <= 65535), units, 0).astype(np.uint16)
-
-
-def write_image(path: Path, image: np.ndarray) -> None:
-    """Write a PNG with OpenCV; raise OSError naming ``path`` if that fails."""
-    if not cv2.imwrite(str(path), image):
-        raise OSError(f"{path}: could not write image")
 
 
 def objects_document(movers: tuple[Mover, ...], timestamps: np.ndarray,
