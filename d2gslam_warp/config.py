@@ -112,7 +112,8 @@ class MappingConfig:
 class SeparationConfig:
     """Geometric-prompt dynamic separation (paper Sec. 3.B) with the weight-free refiner."""
 
-    enabled: bool = doc("Detect moving content and keep it out of tracking and static mapping.", True)
+    enabled: bool = doc("Detect moving content and keep it out of tracking and static mapping. Off by default "
+                        "until its masks are good enough in the pipeline (README, 'Static SLAM').", False)
     geometric_threshold: float = doc("R_g above this counts as inconsistent, metres.", 0.2)
     min_area: float = doc("sigma_d: a frame holds moving content when an inconsistent region is larger "
                           "than this many pixels (at 640x480; scaled with the image area).", 400.0)

@@ -35,6 +35,15 @@ def static_synthetic(tmp_path_factory) -> Path:
                               progress=False, movers=False)
 
 
+@pytest.fixture(scope="session")
+def mover_synthetic(tmp_path_factory) -> Path:
+    """The same room and camera path as ``static_synthetic`` with the moving objects and their masks."""
+    from d2gslam_warp.data.synthetic import generate_synthetic
+
+    return generate_synthetic(tmp_path_factory.mktemp("movers") / "seq", width=64, height=48, frames=60, seed=1,
+                              progress=False, movers=True)
+
+
 @pytest.fixture
 def tum_clip() -> Path:
     """The first 37 frames of TUM fr1/xyz, or a skip when ../shared/data is not there."""

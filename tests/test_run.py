@@ -67,3 +67,17 @@ def test_a_mask_per_frame(static_run):
         mask = cv2.imread(str(out / "masks" / name), cv2.IMREAD_UNCHANGED)
         assert mask.dtype == np.uint8 and mask.shape == (48, 64) and not mask.any()
     assert metrics["frames_with_motion"] == 0 and metrics["mask_frames"] == 0
+
+
+def test_separation_writes_the_masks_it_used(mover_synthetic, tmp_path):
+    """Separation on, a sequence with movers: one mask per frame, as many non-empty ones as the
+    metrics count, and mask scores over the frames whose ground truth shows a mover."""
+    config = load_config(None, ["tracking.iterations=5", "mapping.iterations=5", "run.progress=false",
+                                "data.max_frames=8", "separation.enabled=true"])
+    metrics = run(config, mover_synthetic, tmp_path / "out")
+    masks = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted((tmp_path / "out" / "masks").iterdir())]
+    assert len(masks) == 8
+    assert all(set(np.unique(m)) <= {0, 255} for m in masks)
+    assert sum(bool(m.any()) for m in masks) == metrics["frames_with_motion"]
+    assert metrics["mask_frames"] > 0
+    assert 0.0 <= metrics["mask_iou"] <= 1.0

@@ -2,10 +2,8 @@
 
 import cv2
 import numpy as np
-import pytest
 import torch
 
-from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.separation.detector import area_at_resolution, detect_dynamic
 from d2gslam_warp.separation.residuals import Residual, geometric_residual
@@ -35,12 +33,6 @@ def test_keeps_only_large_components_of_valid_pixels():
     assert not detect_dynamic(Residual(value, valid), threshold=0.6, min_area=10).has_dynamic
 
 
-@pytest.fixture(scope="module")
-def mover_sequence(tmp_path_factory):
-    return generate_synthetic(tmp_path_factory.mktemp("movers") / "seq", width=64, height=48, frames=60, seed=1,
-                              progress=False, movers=True)
-
-
 def verdicts(folder, threshold: float) -> list[tuple[bool, bool]]:
     """(detector fired, ground-truth mask not empty) for frames 2, 8, ..., 56 against two frames before,
     at the true relative poses; sigma_d = 400 px at 640x480."""
@@ -57,7 +49,7 @@ def verdicts(folder, threshold: float) -> list[tuple[bool, bool]]:
     return out
 
 
-def test_fires_on_movers_and_stays_quiet_on_the_static_scene(mover_sequence, static_synthetic):
+def test_fires_on_movers_and_stays_quiet_on_the_static_scene(mover_synthetic, static_synthetic):
     """At a 0.2 m threshold (0.1 m already fires on depth edges of the static room at 64x48)."""
-    assert all(fired and moving for fired, moving in verdicts(mover_sequence, 0.2))
+    assert all(fired and moving for fired, moving in verdicts(mover_synthetic, 0.2))
     assert not any(fired for fired, _ in verdicts(static_synthetic, 0.2))

@@ -6,7 +6,6 @@ import torch
 from conftest import DEVICES
 
 from d2gslam_warp.config import SeparationConfig
-from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.eval.masks import mask_scores
 from d2gslam_warp.observation import Observation
@@ -15,12 +14,10 @@ from d2gslam_warp.separation.motion_mask import motion_mask
 
 
 @pytest.fixture(scope="module")
-def paired(tmp_path_factory, static_synthetic):
+def paired(mover_synthetic, static_synthetic):
     """The mover sequence and the static one of the same seed: same room, same camera path, so the
     static sequence's depth is exactly what a perfect static map renders."""
-    movers = generate_synthetic(tmp_path_factory.mktemp("paired") / "movers", width=64, height=48, frames=60,
-                                seed=1, progress=False, movers=True)
-    return open_tum_sequence(movers), open_tum_sequence(static_synthetic)
+    return open_tum_sequence(mover_synthetic), open_tum_sequence(static_synthetic)
 
 
 @pytest.mark.parametrize("device", DEVICES)
