@@ -23,6 +23,7 @@ from d2gslam_warp.mapping.keyframes import is_keyframe
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
+from d2gslam_warp.resolution import area_at_resolution
 from d2gslam_warp.separation.motion_mask import MotionMask, motion_mask, no_motion
 from d2gslam_warp.tracking.track import track
 
@@ -55,17 +56,6 @@ class FrameReport:
     gaussians: int
 
 
-REFERENCE_PIXELS = 640 * 480
-"""Image area at which the configured pixel downsample factors apply (the paper's 640x480)."""
-
-
-def effective_downsample(factor: int, obs: Observation) -> int:
-    """A downsample factor given for 640x480, scaled with the image area (at least 1), so a
-    smaller image keeps about as many pixels per Gaussian as in the paper's setting."""
-    area = obs.intrinsics.width * obs.intrinsics.height
-    return max(1, round(factor * area / REFERENCE_PIXELS))
-
-
 def synchronize(device: torch.device) -> None:
     """Wait for queued GPU work so wall-clock stage timings are honest."""
     if device.type == "cuda":
@@ -93,9 +83,7 @@ class StaticSlam:
             T_cw = torch.eye(4, device=self.device)
             mask, iterations, loss, failed = no_motion(obs), 0, float("nan"), False
             t_sep = t1 = time.perf_counter()
-            add_pixels(self.map, obs, se3_inverse(T_cw), torch.ones_like(obs.depth, dtype=torch.bool),
-                       effective_downsample(m.init_downsample, obs), m.initial_opacity, self.generator,
-                       m.max_gaussians)
+            self.add_gaussians(obs, T_cw, torch.ones_like(obs.depth, dtype=torch.bool), m.init_downsample)
             keyframe = True
         else:
             T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
@@ -146,6 +134,13 @@ class StaticSlam:
         if not is_keyframe(T_cw, self.keyframes[-1].T_cw, coverage, self.frames_since_keyframe + 1, m):
             return False
         candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin) & ~mask.dynamic
-        add_pixels(self.map, obs, se3_inverse(T_cw), candidates, effective_downsample(m.expand_downsample, obs),
-                   m.initial_opacity, self.generator, max(0, m.max_gaussians - len(self.map)))
+        self.add_gaussians(obs, T_cw, candidates, m.expand_downsample)
         return True
+
+    def add_gaussians(self, obs: Observation, T_cw: Tensor, candidates: Tensor, downsample_640: int) -> None:
+        """Seed Gaussians at a share of the ``candidates`` [H, W] pixels of the frame at ``T_cw``: one
+        in ``downsample_640`` at 640x480, scaled with the image area, within the map's size cap."""
+        m = self.config.mapping
+        k = obs.intrinsics
+        add_pixels(self.map, obs, se3_inverse(T_cw), candidates, area_at_resolution(downsample_640, k.width, k.height),
+                   m.initial_opacity, self.generator, max(0, m.max_gaussians - len(self.map)))

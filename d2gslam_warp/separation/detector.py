@@ -2,7 +2,7 @@
 
 The geometry-consistency residual R_g is binarised; its connected components larger than
 ``sigma_d`` pixels mean the frame holds moving content. The paper's sigma_d = 400 px is for
-640x480 images; :func:`area_at_resolution` scales such an area to other image sizes.
+640x480 images; ``d2gslam_warp.resolution.area_at_resolution`` scales it to other sizes.
 """
 
 from dataclasses import dataclass
@@ -12,14 +12,6 @@ from torch import Tensor
 
 from d2gslam_warp.separation.components import Components, connected_components
 from d2gslam_warp.separation.residuals import Residual
-
-REFERENCE_PIXELS = 640 * 480
-"""Image area at which pixel areas such as sigma_d are given."""
-
-
-def area_at_resolution(area_640: float, width: int, height: int) -> int:
-    """A pixel area given for 640x480, scaled with the image area (at least 1 pixel)."""
-    return max(1, round(area_640 * width * height / REFERENCE_PIXELS))
 
 
 @dataclass

@@ -8,8 +8,9 @@ from torch import Tensor
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
+from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.components import connected_components
-from d2gslam_warp.separation.detector import REFERENCE_PIXELS, area_at_resolution, detect_dynamic
+from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.prompts import point_prompts
 from d2gslam_warp.separation.refine import dilate, grow_prompts, in_front_of_map
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
@@ -58,5 +59,5 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, static_re
     points = point_prompts(connected_components(coarse, 8), detection.mask())
     candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
     refined = grow_prompts(points, candidates, obs.depth, cfg.depth_step)
-    radius = round(cfg.dilation * (k.width * k.height / REFERENCE_PIXELS) ** 0.5)
+    radius = length_at_resolution(cfg.dilation, k.width, k.height)
     return MotionMask(dilate(coarse | refined, radius), True, int(points.shape[0]))

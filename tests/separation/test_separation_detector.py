@@ -5,15 +5,9 @@ import numpy as np
 import torch
 
 from d2gslam_warp.data.tum import open_tum_sequence
-from d2gslam_warp.separation.detector import area_at_resolution, detect_dynamic
+from d2gslam_warp.resolution import area_at_resolution
+from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.residuals import Residual, geometric_residual
-
-
-def test_area_scales_with_image_area():
-    assert area_at_resolution(400, 640, 480) == 400
-    assert area_at_resolution(400, 320, 240) == 100
-    assert area_at_resolution(400, 64, 48) == 4
-    assert area_at_resolution(0.1, 64, 48) == 1
 
 
 def test_keeps_only_large_components_of_valid_pixels():
