@@ -119,9 +119,12 @@ class StaticSlam:
         if not self.config.separation.enabled:
             return no_motion(obs)
         T_pc = se3_inverse(self.poses_wc[-1]) @ se3_inverse(T_cw_pred)
-        with torch.no_grad():
-            rendered = render(obs.camera(T_cw_pred), self.map.gaussians())
-        return motion_mask(obs, self.previous, T_pc, rendered, self.config.separation)
+
+        def render_static():
+            with torch.no_grad():
+                return render(obs.camera(T_cw_pred), self.map.gaussians())
+
+        return motion_mask(obs, self.previous, T_pc, render_static, self.config.separation)
 
     def expand_if_keyframe(self, obs: Observation, T_cw: Tensor, mask: MotionMask) -> bool:
         """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new

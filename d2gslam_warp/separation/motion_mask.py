@@ -1,5 +1,6 @@
 """One frame's motion mask: detector, coarse regions, prompts, refiner, union (paper Sec. 3.B)."""
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -36,7 +37,7 @@ def no_motion(obs: Observation) -> MotionMask:
     return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0)
 
 
-def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, static_render: RenderOutput,
+def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
                 cfg: SeparationConfig) -> MotionMask:
     """The motion mask of ``obs``.
 
@@ -44,7 +45,8 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, static_re
         obs: the current frame.
         previous: the frame before it.
         T_pc: [4, 4] predicted relative pose, current camera -> previous camera.
-        static_render: the static map rendered at the current frame's predicted pose.
+        render_static: renders the static map at the current frame's predicted pose; called only
+            when the detector finds moving content, so frames without any cost no render.
         cfg: thresholds.
     """
     k = obs.intrinsics
@@ -52,6 +54,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, static_re
     detection = detect_dynamic(r_g, cfg.geometric_threshold, area_at_resolution(cfg.min_area, k.width, k.height))
     if not detection.has_dynamic:
         return no_motion(obs)
+    static_render = render_static()
     depth_render = static_render.depth.detach()
     alpha = static_render.alpha.detach()
     r_p = prediction_residual(obs.depth, depth_render, alpha, cfg.min_alpha)

@@ -36,7 +36,7 @@ def test_masks_match_ground_truth_with_a_perfect_map(paired, device):
         T_pc = torch.tensor(np.linalg.inv(gt[i - 2]) @ gt[i], dtype=torch.float32, device=device)
         depth = torch.from_numpy(static[i].depth).to(device)
         render = RenderOutput(torch.zeros(48, 64, 3, device=device), depth, torch.ones_like(depth))
-        result = motion_mask(obs, previous, T_pc, render, SeparationConfig())
+        result = motion_mask(obs, previous, T_pc, lambda r=render: r, SeparationConfig())
         assert result.detected
         scores.append(mask_scores(result.dynamic.cpu().numpy(), frame.motion_mask_gt))
     assert len(scores) >= 20
