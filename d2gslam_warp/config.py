@@ -269,30 +269,27 @@ def apply_override(tree: dict[str, Any], assignment: str) -> None:
 
 def validate_optimisation(config: Config) -> None:
     """Ranges of the tracking, mapping and separation keys."""
-    t, m = config.tracking, config.mapping
     rules = [
-        ("tracking", t, ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
-        ("tracking", t, ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth"),
+        ("tracking", ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
+        ("tracking", ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth"),
          lambda v: v >= 0, "must be >= 0"),
-        ("tracking", t, ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        ("mapping", m, ("init_downsample", "expand_downsample", "keyframe_every", "max_gaussians"), lambda v: v >= 1,
+        ("tracking", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
+        ("mapping", ("init_downsample", "expand_downsample", "keyframe_every", "max_gaussians"), lambda v: v >= 1,
          "must be >= 1"),
-        ("mapping", m, ("iterations", "window", "keyframe_translation", "keyframe_rotation", "new_surface_margin",
-                        "lambda_color", "lambda_depth", "lr_means", "lr_scales", "lr_rotation", "lr_opacity",
-                        "lr_color", "prune_opacity"), lambda v: v >= 0, "must be >= 0"),
-        ("mapping", m, ("keyframe_overlap", "unobserved_alpha", "ssim_weight"), lambda v: 0 <= v <= 1,
+        ("mapping", ("iterations", "window", "keyframe_translation", "keyframe_rotation", "new_surface_margin",
+                     "lambda_color", "lambda_depth", "lr_means", "lr_scales", "lr_rotation", "lr_opacity",
+                     "lr_color", "prune_opacity"), lambda v: v >= 0, "must be >= 0"),
+        ("mapping", ("keyframe_overlap", "unobserved_alpha", "ssim_weight"), lambda v: 0 <= v <= 1,
          "must be in [0, 1]"),
-        ("mapping", m, ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
-        ("mapping", m, ("prune_scale",), lambda v: v > 0, "must be positive"),
-    ]
-    sep = config.separation
-    rules += [
-        ("separation", sep, ("geometric_threshold", "min_area", "coarse_threshold", "front_margin", "dilation"),
+        ("mapping", ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
+        ("mapping", ("prune_scale",), lambda v: v > 0, "must be positive"),
+        ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin", "dilation"),
          lambda v: v >= 0, "must be >= 0"),
-        ("separation", sep, ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        ("separation", sep, ("depth_step",), lambda v: v > 0, "must be positive"),
+        ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
+        ("separation", ("depth_step",), lambda v: v > 0, "must be positive"),
     ]
-    for section, values, keys, ok, rule in rules:
+    for section, keys, ok, rule in rules:
+        values = getattr(config, section)
         for key in keys:
             if not ok(getattr(values, key)):
                 raise InputError(f"{section}.{key}: {rule}, got {getattr(values, key)}")
