@@ -23,15 +23,14 @@ from d2gslam_warp.config import Config, dump_config
 from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.errors import InputError
-from d2gslam_warp.eval.image import depth_l1, psnr
 from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.io.image import write_mask_atomic
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
+from d2gslam_warp.mapping.optimise import render_quality
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.progress import track
-from d2gslam_warp.render import render
 from d2gslam_warp.slam import FrameReport, StaticSlam
 
 
@@ -57,12 +56,7 @@ def check_frames(sequence: Sequence, progress: bool) -> None:
 
 def keyframe_render_quality(slam: StaticSlam) -> dict:
     """Mean PSNR [dB] and depth L1 [m] of the final map rendered at every keyframe's pose."""
-    psnrs, l1s = [], []
-    with torch.no_grad():
-        for kf in slam.keyframes:
-            out = render(kf.obs.camera(kf.T_cw), slam.map.gaussians())
-            psnrs.append(float(psnr(out.color.clamp(0, 1), kf.obs.rgb)))
-            l1s.append(float(depth_l1(out.depth / out.alpha.clamp(min=1e-6), kf.obs.depth)))
+    psnrs, l1s = zip(*(render_quality(slam.map, kf) for kf in slam.keyframes))
     return {"keyframe_psnr_db": statistics.fmean(psnrs), "keyframe_depth_l1_m": statistics.fmean(l1s)}
 
 

@@ -54,6 +54,6 @@ def unobserved_pixels(rendered: RenderOutput, obs: Observation, min_alpha: float
     """[H, W] bool pixels the map does not explain: low rendered alpha, or observed surface nearer
     than the rendered one by more than ``margin`` metres."""
     alpha = rendered.alpha.detach()
-    depth = rendered.depth.detach() / alpha.clamp(min=1e-6)
+    depth = rendered.expected_depth().detach()
     nearer = (obs.depth > 0) & (obs.depth < depth - margin)
     return (alpha < min_alpha) | nearer

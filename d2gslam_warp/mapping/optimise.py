@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.config import MappingConfig
-from d2gslam_warp.eval.image import ssim
+from d2gslam_warp.eval.image import depth_l1, psnr, ssim
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
@@ -30,6 +30,13 @@ class Keyframe:
     static_pixels: Tensor | None = None
 
 
+def render_quality(static: StaticMap, kf: Keyframe) -> tuple[float, float]:
+    """(PSNR dB, depth L1 m) of the map rendered at a keyframe, over the whole image and its valid depth."""
+    with torch.no_grad():
+        out = render(kf.obs.camera(kf.T_cw), static.gaussians())
+    return float(psnr(out.color.clamp(0, 1), kf.obs.rgb)), float(depth_l1(out.expected_depth(), kf.obs.depth))
+
+
 def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
     """``lambda_c L_c + lambda_d L_d`` of one keyframe rendered from the map."""
     out = render(kf.obs.camera(kf.T_cw), static.gaussians())
@@ -43,7 +50,7 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
         valid = valid & kf.static_pixels
     l1 = (color - target).abs().mean()
     l_color = (1.0 - cfg.ssim_weight) * l1 + cfg.ssim_weight * (1.0 - ssim(color, target))
-    expected = out.depth / out.alpha.clamp(min=1e-6)
+    expected = out.expected_depth()
     depth_error = torch.where(valid, (expected - kf.obs.depth).abs(), torch.zeros_like(expected))
     l_depth = depth_error.sum() / valid.sum().clamp(min=1)
     return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth

@@ -124,6 +124,16 @@ class RenderOutput:
     depth: Tensor
     alpha: Tensor
 
+    def expected_depth(self) -> Tensor:
+        """[H, W] depth of the visible surface, metres (see :func:`expected_depth`)."""
+        return expected_depth(self.depth, self.alpha)
+
+
+def expected_depth(depth: Tensor, alpha: Tensor) -> Tensor:
+    """[H, W] alpha-weighted depth [H, W] divided by alpha [H, W] (floored at 1e-6): the mean depth of
+    what a pixel sees, metres."""
+    return depth / alpha.clamp(min=1e-6)
+
 
 def as_background(background, device: torch.device) -> Tensor:
     """[3] float32 background colour on ``device`` from a sequence or tensor."""

@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.separation.components import connected_components
 
 
@@ -23,7 +24,7 @@ def in_front_of_map(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, min_al
         rendered_depth: [H, W] alpha-weighted depth rendered from the static map, metres.
         alpha: [H, W] rendered alpha.
     """
-    expected = rendered_depth / alpha.clamp(min=1e-6)
+    expected = expected_depth(rendered_depth, alpha)
     return (depth > 0) & ((alpha <= min_alpha) | (depth < expected - margin))
 
 

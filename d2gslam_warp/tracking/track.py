@@ -17,7 +17,7 @@ from d2gslam_warp.config import TrackingConfig
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_exp
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.render import render
+from d2gslam_warp.render import RenderOutput, render
 
 
 @dataclass
@@ -37,26 +37,24 @@ class TrackingResult:
     pixels: int
 
 
-def photometric_geometric_loss(obs: Observation, color: Tensor, depth: Tensor, alpha: Tensor, min_alpha: float,
-                               lambda_color: float, lambda_depth: float, mask: Tensor | None = None
-                               ) -> tuple[Tensor, int]:
+def photometric_geometric_loss(obs: Observation, out: RenderOutput, min_alpha: float, lambda_color: float,
+                               lambda_depth: float, mask: Tensor | None = None) -> tuple[Tensor, int]:
     """Masked ``lambda_c`` colour L1 + ``lambda_d`` depth L1 and the number of pixels used.
 
     Args:
         obs: the observed frame.
-        color: [H, W, 3] rendered colour; depth: [H, W] alpha-weighted rendered depth; alpha: [H, W].
+        out: the render at the pose being evaluated.
         min_alpha: pixels with a smaller rendered alpha are left out.
         mask: optional [H, W] bool pixels allowed in the loss (e.g. static pixels).
     """
-    use = (obs.depth > 0) & (alpha.detach() > min_alpha)
+    use = (obs.depth > 0) & (out.alpha.detach() > min_alpha)
     if mask is not None:
         use &= mask
     n = int(use.sum())
     if n == 0:
-        return color.sum() * 0.0, 0
-    expected_depth = depth / alpha.clamp(min=1e-6)
-    l_color = (color - obs.rgb).abs().sum(dim=-1)[use].mean()
-    l_depth = (expected_depth - obs.depth).abs()[use].mean()
+        return out.color.sum() * 0.0, 0
+    l_color = (out.color - obs.rgb).abs().sum(dim=-1)[use].mean()
+    l_depth = (out.expected_depth() - obs.depth).abs()[use].mean()
     return lambda_color * l_color + lambda_depth * l_depth, n
 
 
@@ -82,8 +80,8 @@ def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingC
         steps += 1
         T_cw = se3_exp(xi * lr) @ T0
         out = render(obs.camera(T_cw), gaussians)
-        loss, pixels = photometric_geometric_loss(obs, out.color, out.depth, out.alpha, cfg.min_alpha,
-                                                  cfg.lambda_color, cfg.lambda_depth, static_pixels)
+        loss, pixels = photometric_geometric_loss(obs, out, cfg.min_alpha, cfg.lambda_color, cfg.lambda_depth,
+                                                  static_pixels)
         value = float(loss.detach())
         if pixels == 0 or not math.isfinite(value):
             break

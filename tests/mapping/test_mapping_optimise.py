@@ -6,21 +6,11 @@ from conftest import DEVICES
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.tum import open_tum_sequence
-from d2gslam_warp.eval.image import depth_l1, psnr
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.mapping.expansion import add_pixels
-from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
+from d2gslam_warp.mapping.optimise import Keyframe, optimise_map, render_quality
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.render import render
-
-
-def quality(static: StaticMap, kf: Keyframe) -> tuple[float, float]:
-    """(PSNR dB, depth L1 m) of the map rendered at a keyframe."""
-    with torch.no_grad():
-        out = render(kf.obs.camera(kf.T_cw), static.gaussians())
-    return float(psnr(out.color.clamp(0, 1), kf.obs.rgb)), float(depth_l1(out.depth / out.alpha.clamp(min=1e-6),
-                                                                        kf.obs.depth))
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -39,9 +29,9 @@ def test_iterations_raise_psnr_of_every_keyframe(static_synthetic, device):
                                                       device=device)
         add_pixels(static, obs, T_wc, obs.depth > 0, 2, config.mapping.initial_opacity, generator)
         keyframes.append(Keyframe(obs, se3_inverse(T_wc)))
-    before = [quality(static, kf) for kf in keyframes]
+    before = [render_quality(static, kf) for kf in keyframes]
     optimise_map(static, keyframes, config.mapping, generator)
-    after = [quality(static, kf) for kf in keyframes]
+    after = [render_quality(static, kf) for kf in keyframes]
     for (psnr_before, l1_before), (psnr_after, l1_after) in zip(before, after):
         assert psnr_after > psnr_before + 3.0, (before, after)
         assert l1_after <= l1_before, (before, after)
