@@ -112,18 +112,44 @@ class MappingConfig:
 class SeparationConfig:
     """Geometric-prompt dynamic separation (paper Sec. 3.B) with the weight-free refiner."""
 
-    enabled: bool = doc("Detect moving content and keep it out of tracking and static mapping. Off by default "
-                        "until its masks are good enough in the pipeline (README, 'Static SLAM').", False)
-    geometric_threshold: float = doc("R_g above this counts as inconsistent, metres.", 0.2)
+    enabled: bool = doc("Detect moving content and keep it out of tracking, static mapping and map expansion.",
+                        True)
+    geometric_threshold: float = doc("|R_g| above this counts as inconsistent, metres; also the margin by which a "
+                                     "later keyframe must see past an earlier keyframe's surface for it to count "
+                                     "as gone.", 0.2)
     min_area: float = doc("sigma_d: a frame holds moving content when an inconsistent region is larger "
                           "than this many pixels (at 640x480; scaled with the image area).", 400.0)
-    coarse_threshold: float = doc("tau_d: R_p above this marks coarse dynamic regions, metres.", 0.5)
+    coarse_threshold: float = doc("tau_d: R_p (static map's depth minus the frame's) above this marks coarse "
+                                  "dynamic regions, metres.", 0.5)
     min_alpha: float = doc("R_p only where the static map renders alpha above this.", 0.5)
-    front_margin: float = doc("The refiner grows over pixels nearer than the static map by more than this, "
-                              "metres (or not covered by it).", 0.05)
+    front_margin: float = doc("Pixels nearer than the static map by more than this, metres (or not covered by "
+                              "it), count as in front of it for the refiner.", 0.05)
     depth_step: float = doc("The refiner steps between neighbours whose depths differ by at most this "
                             "share of the nearer one.", 0.05)
-    dilation: int = doc("Grow the final mask by this many pixels (at 640x480; scaled with the image width).", 4)
+    hold_frames: int = doc("For this many frames after the detector last fired, coarse regions touching the "
+                           "previous frame's mask are prompts even when the detector is quiet (a slow mover "
+                           "can shift too little between two frames to be detected).", 10)
+    segment_share: float = doc("A prompt takes its whole depth-continuous segment when at least this share of it "
+                               "lies in front of the static map (else only those pixels).", 0.1)
+    dilation: int = doc("Grow the final mask by this many pixels (at 640x480; scaled with the image width): a "
+                        "margin for mixed pixels at object outlines, paid for in precision.", 1)
+    segmenter: Literal["geometric", "yolox_selfie", "yolo_world_sam"] = doc(
+        "Turns prompts into object masks: 'geometric' (weight-free depth-continuity refiner), 'yolox_selfie' "
+        "(YOLOX-nano boxes + MediaPipe selfie person masks, geometric refiner for points and other boxes) or "
+        "'yolo_world_sam' (the paper's YOLO-World boxes + MobileSAM masks, ONNX files you supply).", "geometric")
+    yolox_model: str = doc("yolox_selfie: YOLOX-nano COCO ONNX file (input 'images' [1,3,416,416]).", "")
+    selfie_model: str = doc("yolox_selfie: MediaPipe selfie segmentation ONNX file (input 'input_1:0').", "")
+    yolox_classes: list[int] = field(
+        default_factory=lambda: [0, 1, 2, 3, 5, 7, 14, 15, 16, 17, 18, 19, 24, 26, 28, 32],
+        metadata={"help": "yolox_selfie: COCO class ids that may move (person, bicycle, car, motorcycle, bus, "
+                          "truck, bird, cat, dog, horse, sheep, cow, backpack, handbag, suitcase, sports ball)."})
+    yolo_world_model: str = doc("yolo_world_sam: YOLO-World ONNX file (input 'images' [1,3,640,640]; outputs "
+                                "num_dets/boxes/scores/labels or output0).", "")
+    yolo_world_classes: list[int] = field(default_factory=list, metadata={
+        "help": "yolo_world_sam: class ids of the export's vocabulary to use as box prompts (empty: all)."})
+    sam_encoder: str = doc("yolo_world_sam: MobileSAM image encoder ONNX file (input 'input_image').", "")
+    sam_decoder: str = doc("yolo_world_sam: MobileSAM mask decoder ONNX file (segment-anything export).", "")
+    box_score: float = doc("Lowest detector score of a box prompt.", 0.3)
 
 
 @dataclass
@@ -286,6 +312,9 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin", "dilation"),
          lambda v: v >= 0, "must be >= 0"),
         ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
+        ("separation", ("hold_frames",), lambda v: v >= 0, "must be >= 0"),
+        ("separation", ("box_score",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
+        ("separation", ("segment_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
         ("separation", ("depth_step",), lambda v: v > 0, "must be positive"),
     ]
     for section, keys, ok, rule in rules:

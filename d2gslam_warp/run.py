@@ -75,7 +75,8 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
 
 
 def timing_summary(reports: list[FrameReport]) -> dict:
-    """Per-stage wall times in milliseconds (mean and median over frames after the first)."""
+    """Per-stage wall times in milliseconds (mean and median over frames after the first; for each
+    separation stage, over the frames it ran in)."""
     later = reports[1:] or reports
     out = {}
     for stage in ("separation_ms", "tracking_ms", "mapping_ms"):
@@ -84,6 +85,12 @@ def timing_summary(reports: list[FrameReport]) -> dict:
     totals = [r.separation_ms + r.tracking_ms + r.mapping_ms for r in later]
     out["frame_ms"] = {"mean": statistics.fmean(totals), "median": statistics.median(totals)}
     out["first_frame_ms"] = reports[0].separation_ms + reports[0].tracking_ms + reports[0].mapping_ms
+    stages: dict[str, list[float]] = {}
+    for r in later:
+        for name, ms in r.separation_stages.items():
+            stages.setdefault(name, []).append(ms)
+    out["separation_stages_ms"] = {name: {"mean": statistics.fmean(v), "median": statistics.median(v), "frames": len(v)}
+                                   for name, v in stages.items()}
     return out
 
 

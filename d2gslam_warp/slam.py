@@ -23,8 +23,12 @@ from d2gslam_warp.mapping.keyframes import is_keyframe
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
-from d2gslam_warp.resolution import area_at_resolution
+from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.motion_mask import MotionMask, motion_mask, no_motion
+from d2gslam_warp.separation.refine import dilate
+from d2gslam_warp.separation.segmenter import make_segmenter
+from d2gslam_warp.separation.vanished import on_vanished_surface, vanished_pixels
+from d2gslam_warp.timing import StageClock, synchronize
 from d2gslam_warp.tracking.track import track
 
 
@@ -37,6 +41,7 @@ class FrameReport:
         keyframe: whether the frame became a keyframe.
         dynamic: [H, W] bool motion mask of the frame (on the compute device).
         separation_ms, tracking_ms, mapping_ms: wall time of the three stages, milliseconds.
+        separation_stages: milliseconds of each separation stage that ran (``motion_mask``'s clock).
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
         tracking_failed: no pixel of the frame could be compared with the map (or the loss was not
@@ -50,16 +55,11 @@ class FrameReport:
     separation_ms: float
     tracking_ms: float
     mapping_ms: float
+    separation_stages: dict[str, float]
     tracking_iterations: int
     tracking_loss: float
     tracking_failed: bool
     gaussians: int
-
-
-def synchronize(device: torch.device) -> None:
-    """Wait for queued GPU work so wall-clock stage timings are honest."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
 
 
 class StaticSlam:
@@ -73,7 +73,10 @@ class StaticSlam:
         self.poses_wc: list[Tensor] = []
         self.previous: Observation | None = None
         self.frames_since_keyframe = 0
+        self.frames_since_detection: int | None = None
+        self.previous_mask: MotionMask | None = None
         self.generator = torch.Generator().manual_seed(config.run.seed)
+        self.segmenter = make_segmenter(config.separation, self.device) if config.separation.enabled else None
 
     def process(self, obs: Observation) -> FrameReport:
         """Track and map one frame; returns its pose and statistics."""
@@ -81,16 +84,18 @@ class StaticSlam:
         t0 = time.perf_counter()
         if not self.poses_wc:
             T_cw = torch.eye(4, device=self.device)
-            mask, iterations, loss, failed = no_motion(obs), 0, float("nan"), False
+            mask, iterations, loss, failed, stages = no_motion(obs), 0, float("nan"), False, {}
             t_sep = t1 = time.perf_counter()
             self.add_gaussians(obs, T_cw, torch.ones_like(obs.depth, dtype=torch.bool), m.init_downsample)
             keyframe = True
         else:
             T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
-            mask = self.separate(obs, T_cw_pred)
+            clock = StageClock(self.device)
+            mask = self.separate(obs, T_cw_pred, clock)
+            stages = clock.ms
             synchronize(self.device)
             t_sep = time.perf_counter()
-            static_pixels = ~mask.dynamic if mask.detected else None
+            static_pixels = ~mask.dynamic if mask.masked else None
             result = track(self.map, obs, T_cw_pred, self.config.tracking, static_pixels)
             T_cw, iterations, loss = result.T_cw, result.iterations, result.loss
             failed = result.pixels == 0 or not math.isfinite(loss)
@@ -100,7 +105,8 @@ class StaticSlam:
             t1 = time.perf_counter()
             keyframe = not failed and self.expand_if_keyframe(obs, T_cw, mask)
         if keyframe:
-            self.keyframes.append(Keyframe(obs, T_cw, ~mask.dynamic if mask.detected else None))
+            self.keyframes.append(Keyframe(obs, T_cw, ~mask.dynamic if mask.masked else None))
+            self.forget_vanished()
             optimise_map(self.map, self.keyframes, m, self.generator)
             self.map.prune(m.prune_opacity, m.prune_scale)
             self.frames_since_keyframe = 0
@@ -112,11 +118,13 @@ class StaticSlam:
         self.poses_wc.append(T_wc)
         self.previous = obs
         return FrameReport(T_wc, keyframe, mask.dynamic, (t_sep - t0) * 1e3, (t1 - t_sep) * 1e3, (t2 - t1) * 1e3,
-                           iterations, loss, failed, len(self.map))
+                           stages, iterations, loss, failed, len(self.map))
 
-    def separate(self, obs: Observation, T_cw_pred: Tensor) -> MotionMask:
-        """The frame's motion mask at the predicted pose (none when separation is switched off)."""
-        if not self.config.separation.enabled:
+    def separate(self, obs: Observation, T_cw_pred: Tensor, clock: StageClock | None = None) -> MotionMask:
+        """The frame's motion mask at the predicted pose (none when separation is switched off);
+        ``clock`` gets the time of each separation stage."""
+        sep = self.config.separation
+        if not sep.enabled:
             return no_motion(obs)
         T_pc = se3_inverse(self.poses_wc[-1]) @ se3_inverse(T_cw_pred)
 
@@ -124,7 +132,38 @@ class StaticSlam:
             with torch.no_grad():
                 return render(obs.camera(T_cw_pred), self.map.gaussians())
 
-        return motion_mask(obs, self.previous, T_pc, render_static, self.config.separation)
+        last = self.previous_mask
+        recent = self.frames_since_detection is not None and self.frames_since_detection < sep.hold_frames
+        held = last.dynamic if recent and last is not None and last.masked else None
+        mask = motion_mask(obs, self.previous, T_pc, render_static, sep, self.segmenter, held, clock)
+        if mask.detected:
+            self.frames_since_detection = 0
+        elif self.frames_since_detection is not None:
+            self.frames_since_detection += 1
+        self.previous_mask = mask
+        return mask
+
+    def forget_vanished(self) -> None:
+        """Drop from the static pixels of the keyframes that mapping revisits those the new keyframe
+        sees through, and from the map the Gaussians on them (see ``separation/vanished.py``)."""
+        sep = self.config.separation
+        if not sep.enabled:
+            return
+        new = self.keyframes[-1]
+        k = new.obs.intrinsics
+        radius = length_at_resolution(sep.dilation, k.width, k.height)
+        min_area = area_at_resolution(sep.min_area, k.width, k.height)
+        remove = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
+        for kf in self.keyframes[-1 - self.config.mapping.window:-1]:
+            gone = vanished_pixels(kf.obs.depth, new.obs.depth, new.T_cw @ se3_inverse(kf.T_cw), k,
+                                   sep.geometric_threshold, min_area)
+            if bool(gone.any()):
+                gone = dilate(gone, radius)
+                static = kf.static_pixels if kf.static_pixels is not None else torch.ones_like(gone)
+                kf.static_pixels = static & ~gone
+                remove |= on_vanished_surface(self.map.means.detach(), kf.T_cw, kf.obs.depth, gone, k,
+                                              sep.geometric_threshold)
+        self.map.keep(~remove)
 
     def expand_if_keyframe(self, obs: Observation, T_cw: Tensor, mask: MotionMask) -> bool:
         """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new

@@ -9,9 +9,16 @@ of the previous frame would need a z-buffer for. A moving object shows up twice:
 (its points land on a different surface in the previous frame) and where it was (the uncovered
 background lands behind the object's previous depth). Pixels without a residual (no current or
 previous depth, a projection outside the previous image or behind its camera) are marked invalid.
+The value is signed, ``D_prev(pi(x)) - z_prev(x)``: positive where the previous frame saw past the
+current point (content that arrived in front: where a mover is now), negative where the current
+point lies behind the previous surface (uncovered background: where a mover was). The paper's R_g
+is the magnitude.
 
-Prediction residual ``R_p``: the current depth against the depth rendered from the static map at
-the predicted pose, where the map covers the pixel (rendered alpha above a threshold).
+Prediction residual ``R_p``: the static map's expected depth (rendered at the predicted pose) minus
+the current depth, where the map covers the pixel (rendered alpha above a threshold). Positive:
+the frame sees something in front of the static scene (moving content); negative: the map holds
+a surface in front of what the frame sees (content that has left, which mapping must remove).
+The paper's R_p is the magnitude.
 """
 
 import warp as wp
@@ -26,7 +33,7 @@ def geometric_residual_kernel(
     fy: float,
     cx: float,
     cy: float,
-    residual: wp.array2d(dtype=wp.float32),  # out [H, W] |z_prev - D_prev(pi(x))|, metres; 0 where invalid
+    residual: wp.array2d(dtype=wp.float32),  # out [H, W] D_prev(pi(x)) - z_prev, metres; 0 where invalid
     valid: wp.array2d(dtype=wp.uint8),  # out [H, W] 1 where the residual exists
 ):
     y, x = wp.tid()
@@ -46,7 +53,7 @@ def geometric_residual_kernel(
     z_prev = depth_prev[int(v), int(u)]
     if not (z_prev > 0.0):
         return
-    residual[y, x] = wp.abs(p_p[2] - z_prev)
+    residual[y, x] = z_prev - p_p[2]
     valid[y, x] = wp.uint8(1)
 
 
@@ -56,14 +63,14 @@ def prediction_residual_kernel(
     rendered_depth: wp.array2d(dtype=wp.float32),  # [H, W] alpha-weighted rendered depth, metres
     alpha: wp.array2d(dtype=wp.float32),  # [H, W] rendered alpha
     min_alpha: float,
-    residual: wp.array2d(dtype=wp.float32),  # out [H, W] |D - rendered_depth / alpha|, metres; 0 where invalid
+    residual: wp.array2d(dtype=wp.float32),  # out [H, W] rendered_depth / alpha - D, metres; 0 where invalid
     valid: wp.array2d(dtype=wp.uint8),  # out [H, W] 1 where the residual exists
 ):
     y, x = wp.tid()
     z = depth[y, x]
     a = alpha[y, x]
     if z > 0.0 and a > min_alpha:
-        residual[y, x] = wp.abs(z - rendered_depth[y, x] / a)
+        residual[y, x] = rendered_depth[y, x] / a - z
         valid[y, x] = wp.uint8(1)
     else:
         residual[y, x] = 0.0

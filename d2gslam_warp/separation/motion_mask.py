@@ -10,11 +10,14 @@ from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
+from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.prompts import point_prompts
-from d2gslam_warp.separation.refine import dilate, grow_prompts, in_front_of_map
+from d2gslam_warp.separation.prompts import boxes_touching, point_prompts
+from d2gslam_warp.separation.refine import dilate, in_front_of_map
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
+from d2gslam_warp.separation.segmenter import Prompts, Segmenter
+from d2gslam_warp.timing import StageClock
 
 
 @dataclass
@@ -22,23 +25,28 @@ class MotionMask:
     """The separation result of one frame.
 
     Attributes:
-        dynamic: [H, W] bool pixels of moving content (all False when nothing was detected).
-        detected: whether the detector found moving content.
-        prompts: number of point prompts given to the refiner.
+        dynamic: [H, W] bool pixels of moving content (all False when there is none).
+        detected: whether the detector found moving content in this frame.
+        prompts: number of point prompts given to the segmenter.
+        box_prompts: number of box prompts given to it.
+        masked: whether ``dynamic`` holds any pixel.
     """
 
     dynamic: Tensor
     detected: bool
     prompts: int
+    box_prompts: int
+    masked: bool
 
 
 def no_motion(obs: Observation) -> MotionMask:
     """The mask of a frame without moving content."""
-    return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0)
+    return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0, 0, False)
 
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
-                cfg: SeparationConfig) -> MotionMask:
+                cfg: SeparationConfig, segmenter: Segmenter, held: Tensor | None = None,
+                clock: StageClock | None = None) -> MotionMask:
     """The motion mask of ``obs``.
 
     Args:
@@ -46,21 +54,41 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         previous: the frame before it.
         T_pc: [4, 4] predicted relative pose, current camera -> previous camera.
         render_static: renders the static map at the current frame's predicted pose; called only
-            when the detector finds moving content, so frames without any cost no render.
+            when there is moving content to mask, so frames without any cost no render.
         cfg: thresholds.
+        segmenter: turns the prompts into object masks (``separation/segmenter.py``).
+        held: [H, W] bool the previous frame's motion mask, while the detector's last verdict of
+            moving content is recent (``separation.hold_frames``); None otherwise. Between two
+            frames a slow mover may shift too little for the detector: when it stays quiet, coarse
+            regions that touch the previous mask are the prompts. When it fires, its own regions
+            are, so a wrong mask is not carried on while the detector sees the scene.
+        clock: charges the stages' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
+            ``prompts`` (coarse components, box detector, filtering) and ``refiner``.
     """
+    lap = clock.lap if clock is not None else (lambda name: None)
     k = obs.intrinsics
     r_g = geometric_residual(obs.depth, previous.depth, T_pc, k)
+    lap("r_g")
     detection = detect_dynamic(r_g, cfg.geometric_threshold, area_at_resolution(cfg.min_area, k.width, k.height))
-    if not detection.has_dynamic:
+    fired = detection.has_dynamic
+    lap("detector_ccl")
+    if not fired and held is None:
         return no_motion(obs)
+    confirmed = detection.mask() if fired else held
     static_render = render_static()
     depth_render = static_render.depth.detach()
     alpha = static_render.alpha.detach()
     r_p = prediction_residual(obs.depth, depth_render, alpha, cfg.min_alpha)
     coarse = r_p.valid & (r_p.value > cfg.coarse_threshold)
-    points = point_prompts(connected_components(coarse, 8), detection.mask())
+    lap("r_p")
+    points = point_prompts(connected_components(coarse, 8), confirmed)
+    boxes = Boxes.empty(obs.depth.device) if segmenter.detector is None else segmenter.detector.detect(obs.rgb)
+    boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
     candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
-    refined = grow_prompts(points, candidates, obs.depth, cfg.depth_step)
+    lap("prompts")
+    refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates))
     radius = length_at_resolution(cfg.dilation, k.width, k.height)
-    return MotionMask(dilate(coarse | refined, radius), True, int(points.shape[0]))
+    dynamic = dilate(coarse | refined, radius)
+    masked = bool(dynamic.any())
+    lap("refiner")
+    return MotionMask(dynamic, fired, int(points.shape[0]), len(boxes), masked)

@@ -1,10 +1,16 @@
 """The default, weight-free mask refiner: grow each prompt into its object by depth continuity.
 
-A prompt grows over the pixels whose observed surface lies in front of the static map (nearer than
-its rendered depth by more than a margin, or where the map renders nothing), stepping only
-between neighbours whose depths differ by at most a relative step: a person grows up to their
-outline, where the depth jumps to the background, and does not leak into the floor they stand on,
-which the map already explains. Category-agnostic: balloons and boxes are grown like people.
+The frame is cut into depth-continuous segments: 4-connected regions of valid depth, stepping only
+between neighbours whose depths differ by at most a relative step. An object held clear of the
+scene (thrown, carried, flying) is a segment of its own, ringed by depth jumps to the background.
+A prompt takes its whole segment when at least ``min_share`` of the segment lies in front of the
+static map (nearer than its rendered depth by more than a margin, or where the map renders
+nothing): the object's moving part vouches for the rest, which the map may still wrongly explain
+(a mover seen by frame 0 and mapped there, or one that was at rest). Otherwise the segment is
+mostly scene the map explains (a person's feet join the floor, a box rests on a table) and the
+prompt grows only over the segment's pixels in front of the map: up to the object's outline,
+without leaking into the floor it stands on. Category-agnostic: balloons and boxes are grown like
+people.
 """
 
 import torch
@@ -12,7 +18,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from d2gslam_warp.render.types import expected_depth
-from d2gslam_warp.separation.components import connected_components
+from d2gslam_warp.separation.components import Components, connected_components
 
 
 def in_front_of_map(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, min_alpha: float, margin: float) -> Tensor:
@@ -28,26 +34,36 @@ def in_front_of_map(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, min_al
     return (depth > 0) & ((alpha <= min_alpha) | (depth < expected - margin))
 
 
-def grow_prompts(points_xy: Tensor, candidates: Tensor, depth: Tensor, max_step: float) -> Tensor:
-    """[H, W] bool union of the depth-continuous regions of ``candidates`` that hold a prompt.
-
-    Args:
-        points_xy: [P, 2] prompt pixels (x, y); prompts off the image or off the candidates grow nothing.
-        candidates: [H, W] bool pixels a prompt may grow over.
-        depth: [H, W] float32 depth, metres.
-        max_step: largest relative depth step between neighbouring pixels of one region.
-    """
-    height, width = candidates.shape
-    if points_xy.shape[0] == 0:
-        return torch.zeros_like(candidates)
-    components = connected_components(candidates, 4, depth, max_step)
-    xy = points_xy.round().long()
-    inside = (xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)
-    xy = xy[inside]
-    seeded = torch.zeros(components.count + 1, dtype=torch.bool, device=candidates.device)
+def seeded_regions(components: Components, xy: Tensor) -> Tensor:
+    """[K + 1] bool: label 1..K holds one of the pixels ``xy`` [P, 2] long (inside the image); label 0 False."""
+    seeded = torch.zeros(components.count + 1, dtype=torch.bool, device=components.labels.device)
     seeded[components.labels[xy[:, 1], xy[:, 0]].long()] = True
     seeded[0] = False
-    return seeded[components.labels.long()]
+    return seeded
+
+
+def grow_prompts(points_xy: Tensor, candidates: Tensor, depth: Tensor, max_step: float, min_share: float) -> Tensor:
+    """[H, W] bool pixels the prompts grow into (module docstring).
+
+    Args:
+        points_xy: [P, 2] prompt pixels (x, y); prompts off the image or without depth grow nothing.
+        candidates: [H, W] bool pixels in front of the static map (``in_front_of_map``).
+        depth: [H, W] float32 depth, metres, 0 = none.
+        max_step: largest relative depth step between neighbouring pixels of one segment.
+        min_share: a prompted segment with at least this share of candidates is taken whole.
+    """
+    height, width = candidates.shape
+    xy = points_xy.round().long()
+    xy = xy[(xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)]
+    if xy.shape[0] == 0:
+        return torch.zeros_like(candidates)
+    segments = connected_components(depth > 0, 4, depth, max_step)
+    labels = segments.labels.long()
+    in_front = torch.bincount(labels[candidates], minlength=segments.count + 1)
+    share = in_front[1:].double() / segments.area.clamp(min=1).double()
+    whole = seeded_regions(segments, xy) & torch.cat([share.new_zeros(1, dtype=torch.bool), share >= min_share])
+    parts = connected_components(candidates, 4, depth, max_step)
+    return whole[labels] | seeded_regions(parts, xy)[parts.labels.long()]
 
 
 def dilate(mask: Tensor, radius: int) -> Tensor:

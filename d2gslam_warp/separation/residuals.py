@@ -16,7 +16,9 @@ class Residual:
     """A per-pixel residual.
 
     Attributes:
-        value: [H, W] float32 absolute depth difference, metres; 0 where ``valid`` is False.
+        value: [H, W] float32 signed depth difference, metres, positive where the current frame sees
+            something nearer than the reference (previous frame or static map); 0 where ``valid``
+            is False. Sign conventions in ``kernels/residuals.py``.
         valid: [H, W] bool pixels where the residual could be computed.
     """
 

@@ -13,7 +13,7 @@ from d2gslam_warp.separation.residuals import Residual, geometric_residual
 def test_keeps_only_large_components_of_valid_pixels():
     value = torch.zeros(48, 64)
     valid = torch.ones(48, 64, dtype=torch.bool)
-    value[10:15, 20:26] = 0.5  # 30 px: dynamic
+    value[10:15, 20:26] = -0.5  # 30 px: dynamic (the magnitude counts: uncovered background is negative)
     value[30, 5] = value[31, 5] = value[30, 6] = 0.5  # 3 px: noise
     value[40:48, 40:60] = 0.5  # 160 px, but not valid
     valid[40:48, 40:60] = False

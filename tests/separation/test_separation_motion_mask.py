@@ -11,6 +11,7 @@ from d2gslam_warp.eval.masks import mask_scores
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.separation.motion_mask import motion_mask
+from d2gslam_warp.separation.segmenter import GeometricSegmenter
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +37,43 @@ def test_masks_match_ground_truth_with_a_perfect_map(paired, device):
         T_pc = torch.tensor(np.linalg.inv(gt[i - 2]) @ gt[i], dtype=torch.float32, device=device)
         depth = torch.from_numpy(static[i].depth).to(device)
         render = RenderOutput(torch.zeros(48, 64, 3, device=device), depth, torch.ones_like(depth))
-        result = motion_mask(obs, previous, T_pc, lambda r=render: r, SeparationConfig())
+        cfg = SeparationConfig()
+        result = motion_mask(obs, previous, T_pc, lambda r=render: r, cfg, GeometricSegmenter(cfg))
         assert result.detected
         scores.append(mask_scores(result.dynamic.cpu().numpy(), frame.motion_mask_gt))
     assert len(scores) >= 20
     assert np.mean([s["iou"] for s in scores]) > 0.8
+
+
+def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
+    """Current and previous frame identical (R_g = 0, the detector stays quiet), a box at 1.5 m
+    (rows 10..24, columns 10..29) before a wall at 3 m; the map holds the wall and the box's left
+    half, so the coarse region is the right half. Without a held mask there is no motion; a held
+    mask overlapping the box prompts it, and the whole box is masked; one elsewhere prompts
+    nothing, and only the coarse half is (coarse regions are always part of the mask)."""
+    from d2gslam_warp.data.frame import Intrinsics
+
+    k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
+    depth = torch.full((48, 64), 3.0)
+    depth[10:25, 10:30] = 1.5
+    obs = Observation(1, 0.0, torch.zeros(48, 64, 3), depth, k)
+    previous = Observation(0, 0.0, torch.zeros(48, 64, 3), depth.clone(), k)
+    mapped = torch.full((48, 64), 3.0)
+    mapped[10:25, 10:20] = 1.5
+    render = RenderOutput(torch.zeros(48, 64, 3), mapped, torch.ones_like(mapped))
+    cfg = SeparationConfig()
+    args = (obs, previous, torch.eye(4), lambda: render, cfg, GeometricSegmenter(cfg))
+    assert not motion_mask(*args).masked
+    box = torch.zeros(48, 64, dtype=torch.bool)
+    box[10:25, 10:30] = True
+    held = torch.zeros_like(box)
+    held[12:20, 25:35] = True
+    result = motion_mask(*args, held)
+    assert not result.detected and result.prompts == 1
+    assert torch.equal(result.dynamic, box)
+    elsewhere = torch.zeros_like(box)
+    elsewhere[30:40, 40:50] = True
+    result = motion_mask(*args, elsewhere)
+    right_half = box.clone()
+    right_half[:, :20] = False
+    assert result.prompts == 0 and torch.equal(result.dynamic, right_half)

@@ -1,4 +1,4 @@
-"""The geometric refiner: prompts grow over what the static map does not explain, up to depth edges."""
+"""The geometric refiner: prompts take their depth-continuous segment, or what the map does not explain in it."""
 
 import pytest
 import torch
@@ -30,9 +30,9 @@ def test_prompt_grows_into_its_object_only(device):
     depth, static, a, b = scene(device)
     candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
     assert torch.equal(candidates, a | b)
-    grown = grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, depth, 0.05)
+    grown = grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, depth, 0.05, 0.1)
     assert torch.equal(grown, a)
-    both = grow_prompts(torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device), candidates, depth, 0.05)
+    both = grow_prompts(torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device), candidates, depth, 0.05, 0.1)
     assert torch.equal(both, a | b)
 
 
@@ -41,8 +41,40 @@ def test_prompts_off_the_candidates_or_the_image_grow_nothing(device):
     depth, static, a, b = scene(device)
     candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
     prompts = torch.tensor([[50.0, 35.0], [-3.0, 10.0], [70.0, 10.0]], device=device)
-    assert not grow_prompts(prompts, candidates, depth, 0.05).any()
-    assert not grow_prompts(torch.zeros((0, 2), device=device), candidates, depth, 0.05).any()
+    assert not grow_prompts(prompts, candidates, depth, 0.05, 0.1).any()
+    assert not grow_prompts(torch.zeros((0, 2), device=device), candidates, depth, 0.05, 0.1).any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_prompt_takes_its_whole_segment_when_enough_of_it_is_in_front(device):
+    """The map wrongly holds A's left half (columns 5..11, as if A had been mapped while at rest):
+    the candidates are A's right 8 of 15 columns, 53 % of A's segment."""
+    depth, static, a, b = scene(device)
+    static[10:30, 5:12] = 1.5
+    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
+    right = a.clone()
+    right[:, :12] = False
+    assert torch.equal(candidates, right | b)
+    prompt = torch.tensor([[15.0, 20.0]], device=device)
+    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.5), a)
+    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.6), right)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_segment_joined_to_the_floor_grows_over_its_candidates_only(device):
+    """Box C (rows 20..29, columns 40..49) stands on the floor at the floor's depth where they meet,
+    so C and the floor are one segment of 700 px, 100 of them (14 %) in front of the map."""
+    depth, static, a, b = scene(device)
+    c = torch.zeros_like(a)
+    c[20:30, 40:50] = True
+    depth[20:30, 40:50] = 2.4
+    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
+    assert torch.equal(candidates, a | b | c)
+    prompt = torch.tensor([[45.0, 25.0]], device=device)
+    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.2), c)
+    floor = torch.zeros_like(a)
+    floor[30:] = True
+    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.1), c | floor)
 
 
 def test_unmapped_pixels_are_candidates():

@@ -28,7 +28,7 @@ def reference_geometric(depth: np.ndarray, depth_prev: np.ndarray, T_pc: np.ndar
             u, v = np.round(k.fx * p[0] / p[2] + k.cx), np.round(k.fy * p[1] / p[2] + k.cy)
             if not (0 <= u <= w - 1 and 0 <= v <= h - 1) or depth_prev[int(v), int(u)] <= 0:
                 continue
-            value[y, x], valid[y, x] = abs(p[2] - depth_prev[int(v), int(u)]), True
+            value[y, x], valid[y, x] = depth_prev[int(v), int(u)] - p[2], True
     return value, valid
 
 
@@ -63,11 +63,11 @@ def test_geometric_small_on_a_static_scene_at_the_true_pose(static_synthetic, de
     T_pc = torch.tensor(np.linalg.inv(gt[0]) @ gt[2], dtype=torch.float32, device=device)
     good = geometric_residual(depth, depth_prev, T_pc, sequence.intrinsics)
     assert good.valid.float().mean() > 0.8
-    assert float(good.value[good.valid].median()) < 0.005
+    assert float(good.value[good.valid].abs().median()) < 0.005
     off = torch.eye(4, device=device)
     off[2, 3] = 0.05
     bad = geometric_residual(depth, depth_prev, off @ T_pc, sequence.intrinsics)
-    assert float(bad.value[bad.valid].median()) > 0.04
+    assert float(bad.value[bad.valid].abs().median()) > 0.04
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -79,7 +79,7 @@ def test_prediction_matches_reference(device):
     rendered = (rng.uniform(0.5, 4.0, (48, 64)) * alpha).astype(np.float32)
     out = prediction_residual(*(torch.from_numpy(a).to(device) for a in (depth, rendered, alpha)), 0.5)
     ref_valid = (depth > 0) & (alpha > 0.5)
-    ref_value = np.where(ref_valid, np.abs(depth - rendered / np.maximum(alpha, 1e-12)), 0.0)
+    ref_value = np.where(ref_valid, rendered / np.maximum(alpha, 1e-12) - depth, 0.0)
     np.testing.assert_array_equal(out.valid.cpu().numpy(), ref_valid)
     np.testing.assert_allclose(out.value.cpu().numpy(), ref_value, rtol=1e-5, atol=1e-6)
 

@@ -1,0 +1,167 @@
+"""Benchmark of the motion separation (paper Sec. 3.B): time per stage and mask quality per frame.
+
+Scene: the synthetic dynamic sequence (seed 1) and its twin without movers. The static map is
+seeded from four frames of the twin (one Gaussian per 4 pixels at 640x480, scaled with the image
+area) at their true poses, so the benchmark times real renders of a real map without running
+SLAM. Every frame from the third on is separated against the frame before it at the true relative
+pose, with the detector's hold off (each frame on its own). Stages, as ``motion_mask`` charges
+them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected components and area test),
+``r_p`` (static-map render + prediction residual + tau_d), ``prompts`` (coarse components, box
+detector when the segmenter has one, filtering), ``refiner`` (segmenter + union + dilation).
+The first three frames are warm-up (kernel loading) and are not timed.
+
+Prints a table (median and mean ms per stage over the frames where the mask was generated) and
+writes JSON with every frame's times and IoU/precision/recall against the generator's masks.
+
+Usage: ``python apps/bench_separation.py --device cuda:0 --size 640x480 --out bench_separation.json
+[--segmenter yolox_selfie --models ../shared/models]``
+"""
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.data.synthetic import generate_synthetic
+from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.errors import InputError
+from d2gslam_warp.eval.masks import mask_scores
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.mapping.expansion import add_pixels
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
+from d2gslam_warp.resolution import area_at_resolution
+from d2gslam_warp.separation.motion_mask import motion_mask
+from d2gslam_warp.separation.segmenter import make_segmenter
+from d2gslam_warp.timing import StageClock
+
+STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner")
+WARMUP = 3
+SEED_FRAMES = (0, 20, 40, 59)
+TARGET_MS = 10.0
+"""Issue target: detector + mask generation per 640x480 frame on an H100, default refiner."""
+
+
+def seeded_map(static_seq, device: str) -> StaticMap:
+    """A static map from four frames of the mover-free twin at their true poses."""
+    k = static_seq.intrinsics
+    gt = static_seq.gt_poses()
+    static = StaticMap(device)
+    generator = torch.Generator().manual_seed(0)
+    for i in SEED_FRAMES:
+        obs = Observation.from_frame(static_seq[i], k, device)
+        T_wc = torch.tensor(gt[i], dtype=torch.float32, device=device)
+        add_pixels(static, obs, T_wc, obs.depth > 0, area_at_resolution(4, k.width, k.height), 0.9, generator)
+    return static
+
+
+def separation_config(args) -> SeparationConfig:
+    cfg = SeparationConfig(enabled=True, segmenter=args.segmenter)
+    if args.models:
+        cfg.yolox_model = str(Path(args.models) / "yolox_nano.onnx")
+        cfg.selfie_model = str(Path(args.models) / "selfie_segmentation.onnx")
+    return cfg
+
+
+def bench(args) -> dict:
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    work = Path(tempfile.mkdtemp(prefix="bench_separation_"))
+    movers_dir = generate_synthetic(work / "movers", width, height, args.frames, seed=1, progress=False)
+    static_dir = generate_synthetic(work / "static", width, height, args.frames, seed=1, progress=False,
+                                    movers=False)
+    movers, static_seq = open_tum_sequence(movers_dir), open_tum_sequence(static_dir)
+    k = movers.intrinsics
+    gt = movers.gt_poses()
+    static = seeded_map(static_seq, args.device)
+    cfg = separation_config(args)
+    segmenter = make_segmenter(cfg, args.device)
+    frames = []
+    previous = Observation.from_frame(movers[1], k, args.device)
+    for i in range(2, len(movers)):
+        frame = movers[i]
+        obs = Observation.from_frame(frame, k, args.device)
+        T_cw = torch.tensor(np.linalg.inv(gt[i]), dtype=torch.float32, device=args.device)
+        T_pc = torch.tensor(np.linalg.inv(gt[i - 1]) @ gt[i], dtype=torch.float32, device=args.device)
+
+        def render_static(T_cw=T_cw, obs=obs):
+            with torch.no_grad():
+                return render(obs.camera(T_cw), static.gaussians())
+
+        clock = StageClock(args.device)
+        mask = motion_mask(obs, previous, T_pc, render_static, cfg, segmenter, None, clock)
+        record = {"frame": i, "detected": mask.detected, "ms": clock.ms, "total_ms": sum(clock.ms.values())}
+        if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
+            record.update(mask_scores(mask.dynamic.cpu().numpy(), frame.motion_mask_gt))
+        if i - 2 >= WARMUP:
+            frames.append(record)
+        previous = obs
+    masked = [f for f in frames if f["detected"]]
+    quiet = [f for f in frames if not f["detected"]]
+    scored = [f for f in frames if "iou" in f]
+
+    def summary(values: list[float]) -> dict:
+        return {"median": statistics.median(values), "mean": statistics.fmean(values)} if values else {}
+
+    return {
+        "device": args.device, "gpu": torch.cuda.get_device_name(args.device) if args.device.startswith("cuda")
+        else platform.processor() or platform.machine(),
+        "size": [width, height], "segmenter": args.segmenter, "frames_timed": len(frames),
+        "frames_masked": len(masked), "map_gaussians": len(static),
+        "stages_ms": {s: summary([f["ms"][s] for f in masked if s in f["ms"]]) for s in STAGES},
+        "total_ms_masked": summary([f["total_ms"] for f in masked]),
+        "total_ms_quiet": summary([f["total_ms"] for f in quiet]),
+        "mask_iou": statistics.fmean(f["iou"] for f in scored) if scored else None,
+        "mask_precision": statistics.fmean(f["precision"] for f in scored) if scored else None,
+        "mask_recall": statistics.fmean(f["recall"] for f in scored) if scored else None,
+        "frames_scored": len(scored), "target_ms": TARGET_MS, "frames": frames,
+    }
+
+
+def print_table(result: dict) -> None:
+    print(f"motion separation, {result['size'][0]}x{result['size'][1]}, {result['segmenter']}, {result['gpu']} "
+          f"({result['device']}), {result['frames_masked']} of {result['frames_timed']} frames masked, "
+          f"map {result['map_gaussians']} Gaussians")
+    print(f"{'stage':<14}{'median ms':>11}{'mean ms':>10}")
+    for stage, s in result["stages_ms"].items():
+        if s:
+            print(f"{stage:<14}{s['median']:>11.2f}{s['mean']:>10.2f}")
+    t = result["total_ms_masked"]
+    if t:
+        print(f"{'total':<14}{t['median']:>11.2f}{t['mean']:>10.2f}   (target <= {result['target_ms']:.0f} ms at "
+              f"640x480 on an H100: median / target = {t['median'] / result['target_ms']:.2f})")
+    quiet = result["total_ms_quiet"]
+    if quiet:
+        print(f"{'quiet frames':<14}{quiet['median']:>11.2f}{quiet['mean']:>10.2f}   (detector only)")
+    if result["mask_iou"] is not None:
+        print(f"mask over {result['frames_scored']} frames with a mover: IoU {result['mask_iou']:.3f}, precision "
+              f"{result['mask_precision']:.3f}, recall {result['mask_recall']:.3f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--size", default="640x480")
+    parser.add_argument("--frames", type=int, default=60, help="sequence length (the motion spans it whole)")
+    parser.add_argument("--segmenter", default="geometric", choices=["geometric", "yolox_selfie"])
+    parser.add_argument("--models", help="folder with yolox_nano.onnx and selfie_segmentation.onnx")
+    parser.add_argument("--out", default="bench_separation.json")
+    args = parser.parse_args(argv)
+    try:
+        result = bench(args)
+    except InputError as exc:
+        print(f"bench_separation: error: {exc}", file=sys.stderr)
+        return 2
+    print_table(result)
+    Path(args.out).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""Wall-clock timing of pipeline stages that is honest on the GPU (waits for queued work)."""
+
+import time
+
+import torch
+
+
+def synchronize(device: torch.device) -> None:
+    """Wait for queued GPU work so wall-clock stage timings are honest."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+class StageClock:
+    """Milliseconds per named stage: ``lap(name)`` charges the time since the previous lap (or
+    since construction) to ``name``, after waiting for the device."""
+
+    def __init__(self, device: torch.device | str):
+        self.device = torch.device(device)
+        self.ms: dict[str, float] = {}
+        synchronize(self.device)
+        self.last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        synchronize(self.device)
+        now = time.perf_counter()
+        self.ms[name] = self.ms.get(name, 0.0) + (now - self.last) * 1e3
+        self.last = now
