@@ -3,8 +3,9 @@
 Frame 0 fixes the world frame (its camera-to-world pose is the identity) and seeds the map
 (it is taken to be static). Every later frame: constant-velocity prediction, the motion mask at
 the predicted pose, render-based tracking on the static pixels, and, when it is a keyframe, map
-expansion where the map does not explain the frame's static pixels, keyframe optimisation and
-pruning.
+expansion where the map does not explain the frame's static pixels, removal of the surfaces of
+earlier keyframes that it sees through (from their static pixels and from the map), keyframe
+optimisation and pruning.
 """
 
 import math
