@@ -133,9 +133,8 @@ class StaticSlam:
             with torch.no_grad():
                 return render(obs.camera(T_cw_pred), self.map.gaussians())
 
-        last = self.previous_mask
         recent = self.frames_since_detection is not None and self.frames_since_detection < sep.hold_frames
-        held = last.dynamic if recent and last is not None and last.masked else None
+        held = self.previous_mask.dynamic if recent and self.previous_mask.masked else None
         mask = motion_mask(obs, self.previous, T_pc, render_static, sep, self.segmenter, held, clock)
         if mask.detected:
             self.frames_since_detection = 0

@@ -28,20 +28,18 @@ class MotionMask:
         dynamic: [H, W] bool pixels of moving content (all False when there is none).
         detected: whether the detector found moving content in this frame.
         prompts: number of point prompts given to the segmenter.
-        box_prompts: number of box prompts given to it.
         masked: whether ``dynamic`` holds any pixel.
     """
 
     dynamic: Tensor
     detected: bool
     prompts: int
-    box_prompts: int
     masked: bool
 
 
 def no_motion(obs: Observation) -> MotionMask:
     """The mask of a frame without moving content."""
-    return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0, 0, False)
+    return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0, False)
 
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
@@ -91,4 +89,4 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
     dynamic = dilate(coarse | refined, radius)
     masked = bool(dynamic.any())
     lap("refiner")
-    return MotionMask(dynamic, fired, int(points.shape[0]), len(boxes), masked)
+    return MotionMask(dynamic, fired, int(points.shape[0]), masked)
