@@ -131,6 +131,12 @@ class SeparationConfig:
                            "can shift too little between two frames to be detected).", 10)
     segment_share: float = doc("A prompt takes its whole depth-continuous segment when at least this share of it "
                                "lies in front of the static map (else only those pixels).", 0.1)
+    carry_share: float = doc("While the hold lasts, a depth-continuous segment of which at least this share is "
+                             "covered by the previous frame's mask, carried into the frame through the relative pose, "
+                             "is taken whole (a slow mover the map has absorbed); > 1 switches carrying off.", 0.5)
+    recheck: bool = doc("After tracking a frame whose mask holds anything, compute the mask again at the tracked "
+                        "pose; that mask is the one mapped with, carried on and written (tracking uses the one "
+                        "at the predicted pose).", True)
     dilation: int = doc("Grow the final mask by this many pixels (at 640x480; scaled with the image width): a "
                         "margin for mixed pixels at object outlines, paid for in precision.", 1)
     segmenter: Literal["geometric", "yolox_selfie", "yolo_world_sam"] = doc(
@@ -315,6 +321,7 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("hold_frames",), lambda v: v >= 0, "must be >= 0"),
         ("separation", ("box_score",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
         ("separation", ("segment_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
+        ("separation", ("carry_share",), lambda v: v > 0, "must be positive"),
         ("separation", ("depth_step",), lambda v: v > 0, "must be positive"),
     ]
     for section, keys, ok, rule in rules:

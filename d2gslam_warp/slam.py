@@ -2,7 +2,10 @@
 
 Frame 0 fixes the world frame (its camera-to-world pose is the identity) and seeds the map
 (it is taken to be static). Every later frame: constant-velocity prediction, the motion mask at
-the predicted pose, render-based tracking on the static pixels, and, when it is a keyframe, map
+the predicted pose, render-based tracking on the static pixels, the motion mask again at the
+tracked pose when the first one holds anything (the mask of record: mapped with, held for the
+next frame and written; a mispredicted pose makes whole surfaces look as if they had moved), and,
+when it is a keyframe, map
 expansion where the map does not explain the frame's static pixels, removal of the surfaces of
 earlier keyframes that it sees through (from their static pixels and from the map), keyframe
 optimisation and pruning.
@@ -41,7 +44,8 @@ class FrameReport:
         T_wc: [4, 4] float32 estimated camera-to-world pose (detached, on the compute device).
         keyframe: whether the frame became a keyframe.
         dynamic: [H, W] bool motion mask of the frame (on the compute device).
-        separation_ms, tracking_ms, mapping_ms: wall time of the three stages, milliseconds.
+        separation_ms, tracking_ms, mapping_ms: wall time of the three stages, milliseconds
+            (separation counts both of its passes, at the predicted and at the tracked pose).
         separation_stages: milliseconds of each separation stage that ran (``motion_mask``'s clock).
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
@@ -86,14 +90,14 @@ class StaticSlam:
         if not self.poses_wc:
             T_cw = torch.eye(4, device=self.device)
             mask, iterations, loss, failed, stages = no_motion(obs), 0, float("nan"), False, {}
-            t_sep = t1 = time.perf_counter()
+            t1 = time.perf_counter()
+            separation_s = tracking_s = 0.0
             self.add_gaussians(obs, T_cw, torch.ones_like(obs.depth, dtype=torch.bool), m.init_downsample)
             keyframe = True
         else:
             T_cw_pred = se3_inverse(predict_next_pose(self.poses_wc[-2:]))
             clock = StageClock(self.device)
             mask = self.separate(obs, T_cw_pred, clock)
-            stages = clock.ms
             synchronize(self.device)
             t_sep = time.perf_counter()
             static_pixels = ~mask.dynamic if mask.masked else None
@@ -103,7 +107,14 @@ class StaticSlam:
             if failed:
                 T_cw = se3_inverse(self.poses_wc[-1])
             synchronize(self.device)
+            t_track = time.perf_counter()
+            if self.config.separation.recheck and not failed and mask.masked:
+                mask = self.separate(obs, T_cw, clock.restart())
+            self.remember(mask)
+            stages = clock.ms
+            synchronize(self.device)
             t1 = time.perf_counter()
+            separation_s, tracking_s = (t_sep - t0) + (t1 - t_track), t_track - t_sep
             keyframe = not failed and self.expand_if_keyframe(obs, T_cw, mask)
         if keyframe:
             self.keyframes.append(Keyframe(obs, T_cw, ~mask.dynamic if mask.masked else None))
@@ -118,30 +129,32 @@ class StaticSlam:
         T_wc = se3_orthonormalize(se3_inverse(T_cw))
         self.poses_wc.append(T_wc)
         self.previous = obs
-        return FrameReport(T_wc, keyframe, mask.dynamic, (t_sep - t0) * 1e3, (t1 - t_sep) * 1e3, (t2 - t1) * 1e3,
+        return FrameReport(T_wc, keyframe, mask.dynamic, separation_s * 1e3, tracking_s * 1e3, (t2 - t1) * 1e3,
                            stages, iterations, loss, failed, len(self.map))
 
-    def separate(self, obs: Observation, T_cw_pred: Tensor, clock: StageClock | None = None) -> MotionMask:
-        """The frame's motion mask at the predicted pose (none when separation is switched off);
-        ``clock`` gets the time of each separation stage."""
+    def separate(self, obs: Observation, T_cw: Tensor, clock: StageClock | None = None) -> MotionMask:
+        """The frame's motion mask with the camera at ``T_cw`` [4, 4] world-to-camera (none when
+        separation is switched off); ``clock`` gets the time of each separation stage."""
         sep = self.config.separation
         if not sep.enabled:
             return no_motion(obs)
-        T_pc = se3_inverse(self.poses_wc[-1]) @ se3_inverse(T_cw_pred)
+        T_pc = se3_inverse(self.poses_wc[-1]) @ se3_inverse(T_cw)
 
         def render_static():
             with torch.no_grad():
-                return render(obs.camera(T_cw_pred), self.map.gaussians())
+                return render(obs.camera(T_cw), self.map.gaussians())
 
         recent = self.frames_since_detection is not None and self.frames_since_detection < sep.hold_frames
         held = self.previous_mask.dynamic if recent and self.previous_mask.masked else None
-        mask = motion_mask(obs, self.previous, T_pc, render_static, sep, self.segmenter, held, clock)
+        return motion_mask(obs, self.previous, T_pc, render_static, sep, self.segmenter, held, clock)
+
+    def remember(self, mask: MotionMask) -> None:
+        """Keep the frame's mask of record for the next frame's hold."""
         if mask.detected:
             self.frames_since_detection = 0
         elif self.frames_since_detection is not None:
             self.frames_since_detection += 1
         self.previous_mask = mask
-        return mask
 
     def forget_vanished(self) -> None:
         """Drop from the static pixels of the keyframes that mapping revisits those the new keyframe

@@ -21,6 +21,12 @@ class StageClock:
         synchronize(self.device)
         self.last = time.perf_counter()
 
+    def restart(self) -> "StageClock":
+        """Start the next lap now, charging the time since the last one to no stage."""
+        synchronize(self.device)
+        self.last = time.perf_counter()
+        return self
+
     def lap(self, name: str) -> None:
         synchronize(self.device)
         now = time.perf_counter()

@@ -1,16 +1,18 @@
-"""Connected-component labelling of a binary image by hooking and pointer jumping (union-find in parallel).
+"""Connected-component labelling of a binary image by parallel union-find with atomic hooking.
 
 Optionally two neighbouring foreground pixels are connected only where a depth image is
 continuous between them (relative step at most ``max_step``), which splits touching objects at
 depth edges: the mask refiner grows prompts into objects this way.
 
 Every foreground pixel ``p`` (linear index ``y W + x``) holds a parent index with
-``parent[p] <= p``; following parents ends at a root, the smallest index of the pixels hooked so
-far. One round: every pixel finds its root and the roots of its 4- or 8-neighbours and hooks the
-larger root under the smaller one with an atomic min, then every pixel jumps its parent to its
-root. Parents only ever decrease, so the rounds end; they end when no two adjacent foreground
-pixels have different roots, at which point each component has one root: its first pixel in
-raster order. Background pixels hold -1.
+``parent[p] <= p``; following parents ends at a root. One pass joins every adjacent pair of
+foreground pixels: a thread finds the roots of the pair and hooks the larger under the smaller
+with an atomic min. The min returns the larger root's old parent; when that is not the root
+itself, another thread hooked it first, and the thread retries from there (a lock-free union,
+after Playne and Hawick, 2018). Parents only decrease, so every union ends, and when the pass
+is over each component is one tree whose root is its first pixel in raster order. A second pass
+points every pixel straight at its root. Both passes are single launches: the labelling never
+waits on the host. Background pixels hold -1.
 """
 
 import warp as wp
@@ -37,17 +39,22 @@ def depth_continuous(depth: wp.array(dtype=wp.float32), max_step: float, p: wp.i
 
 
 @wp.func
-def hook(parent: wp.array(dtype=wp.int32), changed: wp.array(dtype=wp.int32), depth: wp.array(dtype=wp.float32),
-         max_step: float, p: wp.int32, q: wp.int32):
+def union(parent: wp.array(dtype=wp.int32), depth: wp.array(dtype=wp.float32), max_step: float,
+          p: wp.int32, q: wp.int32):
     """Join the trees of pixels ``p`` and ``q`` when their depths are continuous: the larger root
-    points to the smaller one."""
+    points to the smaller one, retried until no other thread got in between."""
     if not depth_continuous(depth, max_step, p, q):
         return
-    rp = find_root(parent, p)
-    rq = find_root(parent, q)
-    if rp != rq:
-        wp.atomic_min(parent, wp.max(rp, rq), wp.min(rp, rq))
-        changed[0] = 1
+    a = find_root(parent, p)
+    b = find_root(parent, q)
+    while a != b:
+        hi = wp.max(a, b)
+        lo = wp.min(a, b)
+        old = wp.atomic_min(parent, hi, lo)
+        if old == hi:
+            return
+        a = find_root(parent, old)
+        b = find_root(parent, lo)
 
 
 @wp.kernel(enable_backward=False)
@@ -64,15 +71,14 @@ def init_parents_kernel(
 
 
 @wp.kernel(enable_backward=False)
-def hook_kernel(
+def union_kernel(
     mask: wp.array2d(dtype=wp.uint8),  # [H, W]
     eight: int,  # 1: 8-connectivity, 0: 4-connectivity
     depth: wp.array(dtype=wp.float32),  # [H W] depth, metres, read only when max_step > 0
     max_step: float,  # neighbours join only across a relative depth step up to this; <= 0: always
     parent: wp.array(dtype=wp.int32),  # [H W] in/out
-    changed: wp.array(dtype=wp.int32),  # [1] set to 1 when any pair of roots was joined
 ):
-    """Hook each pixel with its neighbours to the left and above (and, with 8-connectivity, the two
+    """Join each pixel with its neighbours to the left and above (and, with 8-connectivity, the two
     upper diagonals): every adjacent pair is visited once, from its later pixel."""
     y, x = wp.tid()
     w = mask.shape[1]
@@ -80,14 +86,14 @@ def hook_kernel(
         return
     p = y * w + x
     if x > 0 and mask[y, x - 1] != wp.uint8(0):
-        hook(parent, changed, depth, max_step, p, p - 1)
+        union(parent, depth, max_step, p, p - 1)
     if y > 0 and mask[y - 1, x] != wp.uint8(0):
-        hook(parent, changed, depth, max_step, p, p - w)
+        union(parent, depth, max_step, p, p - w)
     if eight != 0 and y > 0:
         if x > 0 and mask[y - 1, x - 1] != wp.uint8(0):
-            hook(parent, changed, depth, max_step, p, p - w - 1)
+            union(parent, depth, max_step, p, p - w - 1)
         if x + 1 < w and mask[y - 1, x + 1] != wp.uint8(0):
-            hook(parent, changed, depth, max_step, p, p - w + 1)
+            union(parent, depth, max_step, p, p - w + 1)
 
 
 @wp.kernel(enable_backward=False)

@@ -25,14 +25,12 @@ class Components:
         area: [K] int32 pixels per component (component k has label k + 1).
         centroid: [K, 2] float64 mean pixel (x, y), pixel centres at integers.
         box: [K, 4] int32 inclusive bounding box (x_min, y_min, x_max, y_max).
-        rounds: hook-and-compress rounds the labelling took.
     """
 
     labels: Tensor
     area: Tensor
     centroid: Tensor
     box: Tensor
-    rounds: int
 
     @property
     def count(self) -> int:
@@ -69,11 +67,9 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
     n = height * width
     i32 = dict(dtype=torch.int32, device=device)
     parent = torch.empty(n, **i32)
-    changed = torch.zeros(1, **i32)
     is_root = torch.empty(n, **i32)
     rank = torch.empty(n, **i32)
     labels = torch.empty(n, **i32)
-    rounds = 0
     if depth is None:
         depth_flat, step = torch.zeros(1, dtype=torch.float32, device=device), 0.0
     else:
@@ -81,15 +77,9 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
     with torch_stream(device):
         wd = warp_device(m)
         wp.launch(ccl.init_parents_kernel, dim=(height, width), inputs=[view(m)], outputs=[view(parent)], device=wd)
-        while True:
-            rounds += 1
-            changed.zero_()
-            wp.launch(ccl.hook_kernel, dim=(height, width),
-                      inputs=[view(m), int(connectivity == 8), view(depth_flat), step, view(parent), view(changed)],
-                      device=wd)
-            wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], device=wd)
-            if int(changed.item()) == 0:
-                break
+        wp.launch(ccl.union_kernel, dim=(height, width),
+                  inputs=[view(m), int(connectivity == 8), view(depth_flat), step, view(parent)], device=wd)
+        wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], device=wd)
         wp.launch(ccl.mark_roots_kernel, dim=n, inputs=[view(parent)], outputs=[view(is_root)], device=wd)
         warp.utils.array_scan(array(is_root), array(rank), inclusive=False)
         count = int(rank[-1] + is_root[-1]) if n > 0 else 0
@@ -99,4 +89,4 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
         wp.launch(ccl.label_and_measure_kernel, dim=n, inputs=[view(parent), view(rank), width],
                   outputs=[view(labels), view(area), view(sum_xy), view(box)], device=wd)
     centroid = sum_xy / area[:, None].to(torch.float64)
-    return Components(labels.reshape(height, width), area, centroid, box, rounds)
+    return Components(labels.reshape(height, width), area, centroid, box)

@@ -11,6 +11,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.boxes import Boxes
+from d2gslam_warp.separation.carry import carry_mask
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.prompts import boxes_touching, point_prompts
@@ -59,7 +60,9 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             moving content is recent (``separation.hold_frames``); None otherwise. Between two
             frames a slow mover may shift too little for the detector: when it stays quiet, coarse
             regions that touch the previous mask are the prompts. When it fires, its own regions
-            are, so a wrong mask is not carried on while the detector sees the scene.
+            are, so a wrong mask is not carried on while the detector sees the scene. Either way
+            the held mask, carried through ``T_pc``, hands the refiner the segments it mostly
+            covers (``separation.carry_share``).
         clock: charges the stages' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
             ``prompts`` (coarse components, box detector, filtering) and ``refiner``.
     """
@@ -84,7 +87,8 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
     boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
     candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
     lap("prompts")
-    refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates))
+    carried = None if held is None else carry_mask(obs.depth, held, T_pc, k)
+    refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates, alpha > cfg.min_alpha, carried))
     radius = length_at_resolution(cfg.dilation, k.width, k.height)
     dynamic = dilate(coarse | refined, radius)
     masked = bool(dynamic.any())

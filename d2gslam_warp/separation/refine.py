@@ -3,13 +3,15 @@
 The frame is cut into depth-continuous segments: 4-connected regions of valid depth, stepping only
 between neighbours whose depths differ by at most a relative step. An object held clear of the
 scene (thrown, carried, flying) is a segment of its own, ringed by depth jumps to the background.
-A prompt takes its whole segment when at least ``min_share`` of the segment lies in front of the
-static map (nearer than its rendered depth by more than a margin, or where the map renders
-nothing): the object's moving part vouches for the rest, which the map may still wrongly explain
+A prompt takes its whole segment when at least ``min_share`` of the segment lies in front of a
+surface the static map renders (nearer than its rendered depth by more than a margin): the
+object's moving part vouches for the rest, which the map may still wrongly explain
 (a mover seen by frame 0 and mapped there, or one that was at rest). Otherwise the segment is
 mostly scene the map explains (a person's feet join the floor, a box rests on a table) and the
-prompt grows only over the segment's pixels in front of the map: up to the object's outline,
-without leaking into the floor it stands on. Category-agnostic: balloons and boxes are grown like
+prompt grows only over the segment's pixels in front of the map or where the map renders
+nothing: up to the object's outline, without leaking into the floor it stands on. Pixels the
+map does not cover never vouch for a segment: a young map is full of small holes, and counting
+them would hand whole rooms to a prompt. Category-agnostic: balloons and boxes are grown like
 people.
 """
 
@@ -42,12 +44,15 @@ def seeded_regions(components: Components, xy: Tensor) -> Tensor:
     return seeded
 
 
-def grow_prompts(points_xy: Tensor, candidates: Tensor, depth: Tensor, max_step: float, min_share: float) -> Tensor:
+def grow_prompts(points_xy: Tensor, candidates: Tensor, covered: Tensor, depth: Tensor, max_step: float,
+                 min_share: float, carried: Tensor | None = None, carry_share: float = 0.5) -> Tensor:
     """[H, W] bool pixels the prompts grow into (module docstring).
 
     Args:
         points_xy: [P, 2] prompt pixels (x, y); prompts off the image or without depth grow nothing.
         candidates: [H, W] bool pixels in front of the static map (``in_front_of_map``).
+        covered: [H, W] bool pixels where the static map renders a surface (alpha above its
+            threshold); only candidates among them count towards a segment's share.
         depth: [H, W] float32 depth, metres, 0 = none.
         max_step: largest relative depth step between neighbouring pixels of one segment.
         min_share: a prompted segment with at least this share of candidates is taken whole.
@@ -55,13 +60,17 @@ def grow_prompts(points_xy: Tensor, candidates: Tensor, depth: Tensor, max_step:
     height, width = candidates.shape
     xy = points_xy.round().long()
     xy = xy[(xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)]
-    if xy.shape[0] == 0:
+    if xy.shape[0] == 0 and carried is None:
         return torch.zeros_like(candidates)
     segments = connected_components(depth > 0, 4, depth, max_step)
     labels = segments.labels.long()
-    in_front = torch.bincount(labels[candidates], minlength=segments.count + 1)
+    in_front = torch.bincount(labels[candidates & covered], minlength=segments.count + 1)
     share = in_front[1:].double() / segments.area.clamp(min=1).double()
     whole = seeded_regions(segments, xy) & torch.cat([share.new_zeros(1, dtype=torch.bool), share >= min_share])
+    if carried is not None:
+        kept = torch.bincount(labels[carried], minlength=segments.count + 1)[1:].double()
+        kept = kept / segments.area.clamp(min=1).double() >= carry_share
+        whole |= torch.cat([kept.new_zeros(1), kept])
     parts = connected_components(candidates, 4, depth, max_step)
     return whole[labels] | seeded_regions(parts, xy)[parts.labels.long()]
 

@@ -41,6 +41,10 @@ class Prompts:
         points_xy: [P, 2] float point prompts (x, y), pixels.
         boxes: box prompts (may be empty).
         candidates: [H, W] bool pixels in front of the static map (``refine.in_front_of_map``).
+        covered: [H, W] bool pixels where the static map renders a surface (alpha above
+            ``separation.min_alpha``).
+        carried: [H, W] bool the previous frame's mask carried into this frame
+            (``carry.carry_mask``) while the hold lasts, else None.
     """
 
     rgb: Tensor
@@ -48,6 +52,8 @@ class Prompts:
     points_xy: Tensor
     boxes: Boxes
     candidates: Tensor
+    covered: Tensor
+    carried: Tensor | None = None
 
 
 class GeometricSegmenter:
@@ -58,9 +64,11 @@ class GeometricSegmenter:
     def __init__(self, cfg: SeparationConfig):
         self.depth_step = cfg.depth_step
         self.segment_share = cfg.segment_share
+        self.carry_share = cfg.carry_share
 
     def grow(self, points_xy: Tensor, p: Prompts) -> Tensor:
-        return grow_prompts(points_xy, p.candidates, p.depth, self.depth_step, self.segment_share)
+        return grow_prompts(points_xy, p.candidates, p.covered, p.depth, self.depth_step, self.segment_share,
+                            p.carried, self.carry_share)
 
     def segment(self, p: Prompts) -> Tensor:
         """[H, W] bool object masks of the prompts."""

@@ -25,14 +25,19 @@ def scene(device: str):
     return depth.to(device), static.to(device), a.to(device), b.to(device)
 
 
+def covered(depth: torch.Tensor) -> torch.Tensor:
+    """A static map that renders a surface at every pixel."""
+    return torch.ones_like(depth, dtype=torch.bool)
+
+
 @pytest.mark.parametrize("device", DEVICES)
 def test_prompt_grows_into_its_object_only(device):
     depth, static, a, b = scene(device)
     candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
     assert torch.equal(candidates, a | b)
-    grown = grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, depth, 0.05, 0.1)
+    grown = grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, covered(depth), depth, 0.05, 0.1)
     assert torch.equal(grown, a)
-    both = grow_prompts(torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device), candidates, depth, 0.05, 0.1)
+    both = grow_prompts(torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device), candidates, covered(depth), depth, 0.05, 0.1)
     assert torch.equal(both, a | b)
 
 
@@ -41,8 +46,8 @@ def test_prompts_off_the_candidates_or_the_image_grow_nothing(device):
     depth, static, a, b = scene(device)
     candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
     prompts = torch.tensor([[50.0, 35.0], [-3.0, 10.0], [70.0, 10.0]], device=device)
-    assert not grow_prompts(prompts, candidates, depth, 0.05, 0.1).any()
-    assert not grow_prompts(torch.zeros((0, 2), device=device), candidates, depth, 0.05, 0.1).any()
+    assert not grow_prompts(prompts, candidates, covered(depth), depth, 0.05, 0.1).any()
+    assert not grow_prompts(torch.zeros((0, 2), device=device), candidates, covered(depth), depth, 0.05, 0.1).any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -56,8 +61,8 @@ def test_a_prompt_takes_its_whole_segment_when_enough_of_it_is_in_front(device):
     right[:, :12] = False
     assert torch.equal(candidates, right | b)
     prompt = torch.tensor([[15.0, 20.0]], device=device)
-    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.5), a)
-    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.6), right)
+    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.5), a)
+    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.6), right)
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -71,10 +76,50 @@ def test_a_segment_joined_to_the_floor_grows_over_its_candidates_only(device):
     candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
     assert torch.equal(candidates, a | b | c)
     prompt = torch.tensor([[45.0, 25.0]], device=device)
-    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.2), c)
+    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.2), c)
     floor = torch.zeros_like(a)
     floor[30:] = True
-    assert torch.equal(grow_prompts(prompt, candidates, depth, 0.05, 0.1), c | floor)
+    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.1), c | floor)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_holes_in_the_map_do_not_vouch_for_a_segment(device):
+    """The map renders nothing on a lattice of 1-px holes over the wall and the floor (every 3rd row
+    and column: 11 % of the pixels). Those holes are candidates, but they must not hand the wall
+    and floor segment to a prompt on it; a prompt on A still takes A."""
+    depth, static, a, b = scene(device)
+    alpha = torch.ones_like(depth)
+    holes = torch.zeros_like(a)
+    holes[::3, ::3] = True
+    holes &= ~(a | b) & (depth > 0)
+    alpha[holes] = 0.0
+    candidates = in_front_of_map(depth, static, alpha, 0.5, 0.05)
+    assert torch.equal(candidates, a | b | holes)
+    seen = alpha > 0.5
+    on_hole = torch.tensor([[45.0, 3.0]], device=device)
+    assert bool(holes[3, 45])
+    grown = grow_prompts(on_hole, candidates, seen, depth, 0.05, 0.1)
+    single = torch.zeros_like(a)
+    single[3, 45] = True
+    assert torch.equal(grown, single)
+    assert torch.equal(grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, seen, depth, 0.05, 0.1), a)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_segment_mostly_under_the_carried_mask_is_taken_whole(device):
+    """The map has absorbed A (no candidate on it) and there is no point prompt; the previous mask,
+    carried, covers A's left 9 of 15 columns (60 %) and a strip of the wall. A is taken whole at
+    carry_share 0.5 but not at 0.7; the wall, barely covered, never."""
+    depth, static, a, b = scene(device)
+    static[10:30, 5:20] = 1.5
+    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
+    assert torch.equal(candidates, b)
+    carried = torch.zeros_like(a)
+    carried[10:30, 3:14] = True
+    none = torch.zeros((0, 2), device=device)
+    assert torch.equal(grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1, carried, 0.5), a)
+    assert not grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1, carried, 0.7).any()
+    assert not grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1).any()
 
 
 def test_unmapped_pixels_are_candidates():

@@ -57,11 +57,12 @@ def test_yolox_selfie_masks_people_by_colour_and_grows_other_boxes(models):
     candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
     boxes = Boxes(torch.tensor([[4.0, 5.0, 25.0, 30.0], [40.0, 20.0, 55.0, 40.0]]), torch.tensor([0.9, 0.8]),
                   torch.tensor([0, 32]))
-    mask = segmenter.segment(Prompts(rgb, depth, torch.zeros((0, 2)), boxes, candidates))
+    mask = segmenter.segment(Prompts(rgb, depth, torch.zeros((0, 2)), boxes, candidates, torch.ones_like(candidates)))
     red = torch.zeros(48, 64, dtype=torch.bool)
     red[5:31, 4:15] = True
     ball = torch.zeros(48, 64, dtype=torch.bool)
     ball[20:41, 40:56] = True
     assert torch.equal(mask, red | ball)
-    geometric_only = grow_prompts(torch.tensor([[47.5, 30.0]]), candidates, depth, cfg.depth_step, cfg.segment_share)
+    geometric_only = grow_prompts(torch.tensor([[47.5, 30.0]]), candidates, torch.ones_like(candidates), depth,
+                                  cfg.depth_step, cfg.segment_share)
     assert torch.equal(geometric_only, ball)

@@ -1,0 +1,62 @@
+"""Carrying the previous frame's mask through the predicted relative pose."""
+
+import numpy as np
+import pytest
+import torch
+from conftest import DEVICES
+
+from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.se3 import se3_exp
+from d2gslam_warp.separation.carry import carry_mask
+
+K = Intrinsics(fx=50.0, fy=52.0, cx=31.5, cy=23.5, width=64, height=48)
+
+
+def carry_reference(depth: np.ndarray, mask_prev: np.ndarray, T_pc: np.ndarray) -> np.ndarray:
+    """Pixel by pixel: back-project, move into the previous camera, project, round, look up."""
+    out = np.zeros_like(mask_prev)
+    for v in range(depth.shape[0]):
+        for u in range(depth.shape[1]):
+            z = float(depth[v, u])
+            if z <= 0:
+                continue
+            x = np.array([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z, 1.0])
+            xp = T_pc @ x
+            if xp[2] <= 1e-6:
+                continue
+            up = int(np.round(K.fx * xp[0] / xp[2] + K.cx))
+            vp = int(np.round(K.fy * xp[1] / xp[2] + K.cy))
+            if 0 <= up < K.width and 0 <= vp < K.height:
+                out[v, u] = mask_prev[vp, up]
+    return out
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_sideways_step_shifts_the_mask_by_its_parallax(device):
+    """A wall at 2 m and a camera 0.16 m to the left of the previous one: x_p = x_c + 0.16, so the
+    previous pixel of a current pixel lies 50 * 0.16 / 2 = 4 columns to the right."""
+    depth = torch.full((48, 64), 2.0)
+    depth[30:, :5] = 0.0
+    prev = torch.zeros(48, 64, dtype=torch.bool)
+    prev[10:20, 20:30] = True
+    prev[35:40, 2:6] = True
+    T_pc = torch.eye(4)
+    T_pc[0, 3] = 0.16
+    carried = carry_mask(depth.to(device), prev.to(device), T_pc.to(device), K).cpu()
+    expected = torch.zeros_like(prev)
+    expected[10:20, 16:26] = True
+    expected[35:40, 5:2] = True  # the second box lands on pixels without depth: nothing carried
+    assert torch.equal(carried, expected)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_carry_matches_a_per_pixel_reference_under_a_random_pose(device):
+    g = torch.Generator().manual_seed(3)
+    depth = 1.0 + 2.0 * torch.rand(48, 64, generator=g)
+    depth[torch.rand(48, 64, generator=g) < 0.1] = 0.0
+    prev = torch.rand(48, 64, generator=g) < 0.3
+    T_pc = se3_exp(torch.tensor([0.05, -0.03, 0.04, 0.02, -0.03, 0.01], dtype=torch.float64)).float()
+    carried = carry_mask(depth.to(device), prev.to(device), T_pc.to(device), K).cpu().numpy()
+    reference = carry_reference(depth.numpy(), prev.numpy(), T_pc.double().numpy())
+    assert (carried != reference).mean() < 1e-3  # float32 rounding may flip a pixel on a half-pixel boundary
+    assert reference.sum() > 500
