@@ -37,7 +37,8 @@ def test_prompt_grows_into_its_object_only(device):
     assert torch.equal(candidates, a | b)
     grown = grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, covered(depth), depth, 0.05, 0.1)
     assert torch.equal(grown, a)
-    both = grow_prompts(torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device), candidates, covered(depth), depth, 0.05, 0.1)
+    two = torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device)
+    both = grow_prompts(two, candidates, covered(depth), depth, 0.05, 0.1)
     assert torch.equal(both, a | b)
 
 
