@@ -4,7 +4,7 @@ Scene: the synthetic dynamic sequence (seed 1) and its twin without movers. The 
 seeded from four frames of the twin (one Gaussian per 4 pixels at 640x480, scaled with the image
 area) at their true poses, so the benchmark times real renders of a real map without running
 SLAM. Every frame from the third on is separated against the frame before it at the true relative
-pose, with the detector's hold off (each frame on its own). Stages, as ``motion_mask`` charges
+pose, with the detector's hold and the carried mask as in the pipeline. Stages, as ``motion_mask`` charges
 them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected components and area test),
 ``r_p`` (static-map render + prediction residual + tau_d), ``prompts`` (coarse components, box
 detector when the segmenter has one, filtering), ``refiner`` (segmenter + union + dilation).
@@ -38,6 +38,7 @@ from d2gslam_warp.mapping.expansion import add_pixels
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 from d2gslam_warp.resolution import area_at_resolution
+from d2gslam_warp.separation.hold import Hold
 from d2gslam_warp.separation.motion_mask import motion_mask
 from d2gslam_warp.separation.segmenter import make_segmenter
 from d2gslam_warp.timing import StageClock
@@ -83,6 +84,7 @@ def bench(args) -> dict:
     cfg = separation_config(args)
     segmenter = make_segmenter(cfg, args.device)
     frames = []
+    hold = Hold(cfg.hold_frames)
     previous = Observation.from_frame(movers[1], k, args.device)
     for i in range(2, len(movers)):
         frame = movers[i]
@@ -95,15 +97,18 @@ def bench(args) -> dict:
                 return render(obs.camera(T_cw), static.gaussians())
 
         clock = StageClock(args.device)
-        mask = motion_mask(obs, previous, T_pc, render_static, cfg, segmenter, None, clock)
-        record = {"frame": i, "detected": mask.detected, "ms": clock.ms, "total_ms": sum(clock.ms.values())}
+        held = hold.held()
+        mask = motion_mask(obs, previous, T_pc, render_static, cfg, segmenter, held, clock)
+        hold.remember(mask)
+        record = {"frame": i, "detected": mask.detected, "generated": mask.detected or held is not None,
+                  "ms": clock.ms, "total_ms": sum(clock.ms.values())}
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
             record.update(mask_scores(mask.dynamic.cpu().numpy(), frame.motion_mask_gt))
         if i - 2 >= WARMUP:
             frames.append(record)
         previous = obs
-    masked = [f for f in frames if f["detected"]]
-    quiet = [f for f in frames if not f["detected"]]
+    masked = [f for f in frames if f["generated"]]
+    quiet = [f for f in frames if not f["generated"]]
     scored = [f for f in frames if "iou" in f]
 
     def summary(values: list[float]) -> dict:

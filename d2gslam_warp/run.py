@@ -110,12 +110,15 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     frames = track(sequence, len(sequence), "slam", enabled=config.run.progress,
                    status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
                                   f"tracking loss {reports[-1].tracking_loss:.4f}")
-    masks, scores = [], []
-    for frame in frames:
+    masks, truths, online = [], {}, []
+    for i, frame in enumerate(frames):
         reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
         masks.append(reports[-1].dynamic.cpu().numpy())
+        for j, revised in reports[-1].revised.items():
+            masks[j] = revised.cpu().numpy()
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
-            scores.append(mask_scores(masks[-1], frame.motion_mask_gt))
+            truths[i] = frame.motion_mask_gt
+            online.append(mask_scores(masks[-1], frame.motion_mask_gt))
     poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
     failures = [i for i, r in enumerate(reports) if r.tracking_failed]
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
@@ -123,7 +126,8 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
                "frames_with_motion": sum(bool(m.any()) for m in masks)}
-    metrics.update(mean_mask_scores(scores))
+    metrics.update(mean_mask_scores([mask_scores(masks[i], truth) for i, truth in truths.items()]))
+    metrics.update({f"{key}_online": value for key, value in mean_mask_scores(online).items() if key != "mask_frames"})
     metrics.update(trajectory_metrics(sequence, poses_wc))
     metrics.update(keyframe_render_quality(slam))
     metrics["timings"] = timing_summary(reports)

@@ -13,6 +13,7 @@ optimisation and pruning.
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import torch
@@ -28,8 +29,10 @@ from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
+from d2gslam_warp.separation.hold import Hold
 from d2gslam_warp.separation.motion_mask import MotionMask, motion_mask, no_motion
 from d2gslam_warp.separation.refine import dilate
+from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 from d2gslam_warp.separation.segmenter import make_segmenter
 from d2gslam_warp.separation.vanished import on_vanished_surface, vanished_pixels
 from d2gslam_warp.timing import StageClock, synchronize
@@ -52,6 +55,8 @@ class FrameReport:
         tracking_failed: no pixel of the frame could be compared with the map (or the loss was not
             finite); the pose is then held at the previous frame's and the frame is not mapped.
         gaussians: map size after the frame.
+        revised: the masks of earlier frames this frame revised (``separation/revise.py``), by
+            frame index, [H, W] bool each; they replace those frames' masks of record.
     """
 
     T_wc: Tensor
@@ -65,6 +70,7 @@ class FrameReport:
     tracking_loss: float
     tracking_failed: bool
     gaussians: int
+    revised: dict[int, Tensor]
 
 
 class StaticSlam:
@@ -78,8 +84,8 @@ class StaticSlam:
         self.poses_wc: list[Tensor] = []
         self.previous: Observation | None = None
         self.frames_since_keyframe = 0
-        self.frames_since_detection: int | None = None
-        self.previous_mask: MotionMask | None = None
+        self.hold = Hold(config.separation.hold_frames)
+        self.recent: deque[RecentFrame] = deque(maxlen=config.separation.hold_frames + 1)
         self.generator = torch.Generator().manual_seed(config.run.seed)
         self.segmenter = make_segmenter(config.separation, self.device) if config.separation.enabled else None
 
@@ -89,7 +95,8 @@ class StaticSlam:
         t0 = time.perf_counter()
         if not self.poses_wc:
             T_cw = torch.eye(4, device=self.device)
-            mask, iterations, loss, failed, stages = no_motion(obs), 0, float("nan"), False, {}
+            mask, iterations, loss, failed, stages, revised = no_motion(obs), 0, float("nan"), False, {}, {}
+            self.recent.append(RecentFrame(obs, T_cw, mask.dynamic))
             t1 = time.perf_counter()
             separation_s = tracking_s = 0.0
             self.add_gaussians(obs, T_cw, torch.ones_like(obs.depth, dtype=torch.bool), m.init_downsample)
@@ -108,9 +115,15 @@ class StaticSlam:
                 T_cw = se3_inverse(self.poses_wc[-1])
             synchronize(self.device)
             t_track = time.perf_counter()
+            clock.restart()
             if self.config.separation.recheck and not failed and mask.masked:
-                mask = self.separate(obs, T_cw, clock.restart())
-            self.remember(mask)
+                mask = self.separate(obs, T_cw, clock)
+            self.hold.remember(mask)
+            self.recent.append(RecentFrame(obs, T_cw, mask.dynamic))
+            revised = {}
+            if self.config.separation.enabled and mask.masked and not failed:
+                revised = self.revise_recent()
+                clock.lap("revise")
             stages = clock.ms
             synchronize(self.device)
             t1 = time.perf_counter()
@@ -130,7 +143,7 @@ class StaticSlam:
         self.poses_wc.append(T_wc)
         self.previous = obs
         return FrameReport(T_wc, keyframe, mask.dynamic, separation_s * 1e3, tracking_s * 1e3, (t2 - t1) * 1e3,
-                           stages, iterations, loss, failed, len(self.map))
+                           stages, iterations, loss, failed, len(self.map), revised)
 
     def separate(self, obs: Observation, T_cw: Tensor, clock: StageClock | None = None) -> MotionMask:
         """The frame's motion mask with the camera at ``T_cw`` [4, 4] world-to-camera (none when
@@ -144,17 +157,7 @@ class StaticSlam:
             with torch.no_grad():
                 return render(obs.camera(T_cw), self.map.gaussians())
 
-        recent = self.frames_since_detection is not None and self.frames_since_detection < sep.hold_frames
-        held = self.previous_mask.dynamic if recent and self.previous_mask.masked else None
-        return motion_mask(obs, self.previous, T_pc, render_static, sep, self.segmenter, held, clock)
-
-    def remember(self, mask: MotionMask) -> None:
-        """Keep the frame's mask of record for the next frame's hold."""
-        if mask.detected:
-            self.frames_since_detection = 0
-        elif self.frames_since_detection is not None:
-            self.frames_since_detection += 1
-        self.previous_mask = mask
+        return motion_mask(obs, self.previous, T_pc, render_static, sep, self.segmenter, self.hold.held(), clock)
 
     def forget_vanished(self) -> None:
         """Drop from the static pixels of the keyframes that mapping revisits those the new keyframe
@@ -171,12 +174,29 @@ class StaticSlam:
             gone = vanished_pixels(kf.obs.depth, new.obs.depth, new.T_cw @ se3_inverse(kf.T_cw), k,
                                    sep.geometric_threshold, min_area)
             if bool(gone.any()):
-                gone = dilate(gone, radius)
-                static = kf.static_pixels if kf.static_pixels is not None else torch.ones_like(gone)
-                kf.static_pixels = static & ~gone
-                remove |= on_vanished_surface(self.map.means.detach(), kf.T_cw, kf.obs.depth, gone, k,
-                                              sep.geometric_threshold)
+                remove |= self.unmap(kf, dilate(gone, radius))
         self.map.keep(~remove)
+
+    def unmap(self, kf: Keyframe, pixels: Tensor) -> Tensor:
+        """Take ``pixels`` [H, W] bool out of the keyframe's static pixels; returns [N] bool the
+        Gaussians lying on the keyframe's surface there (within ``geometric_threshold``)."""
+        static = kf.static_pixels if kf.static_pixels is not None else torch.ones_like(pixels)
+        kf.static_pixels = static & ~pixels
+        return on_vanished_surface(self.map.means.detach(), kf.T_cw, kf.obs.depth, pixels, kf.obs.intrinsics,
+                                   self.config.separation.geometric_threshold)
+
+    def revise_recent(self) -> dict[int, Tensor]:
+        """Carry the newest mask back over the recent frames (``separation/revise.py``); the pixels
+        it adds leave the static pixels of the keyframes among them, and the Gaussians on them the
+        map. Returns the revised masks by frame index."""
+        revised = revise_backwards(list(self.recent), self.config.separation)
+        keyframes = {kf.obs.index: kf for kf in self.keyframes[-len(self.recent):]}
+        remove = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
+        for frame, added in revised:
+            if frame.obs.index in keyframes:
+                remove |= self.unmap(keyframes[frame.obs.index], added)
+        self.map.keep(~remove)
+        return {frame.obs.index: frame.dynamic for frame, _ in revised}
 
     def expand_if_keyframe(self, obs: Observation, T_cw: Tensor, mask: MotionMask) -> bool:
         """Decide whether the tracked frame is a keyframe; if so add Gaussians where it sees new

@@ -97,20 +97,29 @@ def union_kernel(
 
 
 @wp.kernel(enable_backward=False)
-def compress_kernel(parent: wp.array(dtype=wp.int32)):  # [H W] in/out
-    """Point every foreground pixel straight at its current root."""
+def compress_kernel(
+    parent: wp.array(dtype=wp.int32),  # [H W] in/out, after the union pass
+    is_root: wp.array(dtype=wp.int32),  # out [H W] 1 where a pixel is its component's root
+):
+    """Point every foreground pixel straight at its root and mark the roots."""
     p = wp.tid()
+    is_root[p] = 0
     if parent[p] >= 0:
-        parent[p] = find_root(parent, p)
+        r = find_root(parent, p)
+        parent[p] = r
+        if r == p:
+            is_root[p] = 1
 
 
 @wp.kernel(enable_backward=False)
-def mark_roots_kernel(
+def label_kernel(
     parent: wp.array(dtype=wp.int32),  # [H W] compressed
-    is_root: wp.array(dtype=wp.int32),  # out [H W] 1 where a pixel is its component's root
+    root_rank: wp.array(dtype=wp.int32),  # [H W] exclusive prefix sum of is_root
+    labels: wp.array(dtype=wp.int32),  # out [H W] 0 background, 1..K components in order of their first pixel
 ):
     p = wp.tid()
-    is_root[p] = wp.where(parent[p] == p, 1, 0)
+    r = parent[p]
+    labels[p] = wp.where(r < 0, 0, root_rank[r] + 1)
 
 
 @wp.kernel(enable_backward=False)

@@ -14,14 +14,15 @@ from d2gslam_warp.data.frame import Intrinsics
 
 
 def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Tensor:
-    """[H, W] bool current pixels whose back-projection lands, in the previous camera, on a pixel of
+    """[H, W] bool current pixels whose back-projection lands, in the other camera, on a pixel of
     ``mask_prev`` (nearest pixel; backward lookup, so every current pixel gets an answer and the
     carried mask has no splatting holes).
 
     Args:
         depth: [H, W] float32 current depth, metres, 0 = none (never carried).
-        mask_prev: [H, W] bool previous frame's motion mask.
-        T_pc: [4, 4] predicted relative pose, current camera -> previous camera.
+        mask_prev: [H, W] bool the other frame's motion mask (the previous frame's, or a later
+            frame's when masks are revised backwards).
+        T_pc: [4, 4] relative pose, current camera -> the other frame's camera.
         intrinsics: the camera of both frames.
     """
     k = intrinsics

@@ -8,11 +8,10 @@ from dataclasses import dataclass
 
 import torch
 import warp as wp
-import warp.utils
 from torch import Tensor
 
 from d2gslam_warp.kernels import ccl
-from d2gslam_warp.warp_interop import array, torch_stream, view, warp_device
+from d2gslam_warp.warp_interop import torch_stream, view, warp_device
 
 
 @dataclass
@@ -23,14 +22,14 @@ class Components:
         labels: [H, W] int32, 0 on the background, 1..K on the components, numbered in raster
             order of each component's first pixel.
         area: [K] int32 pixels per component (component k has label k + 1).
-        centroid: [K, 2] float64 mean pixel (x, y), pixel centres at integers.
-        box: [K, 4] int32 inclusive bounding box (x_min, y_min, x_max, y_max).
+        centroid: [K, 2] float64 mean pixel (x, y), pixel centres at integers (None unless measured).
+        box: [K, 4] int32 inclusive bounding box (x_min, y_min, x_max, y_max) (None unless measured).
     """
 
     labels: Tensor
     area: Tensor
-    centroid: Tensor
-    box: Tensor
+    centroid: Tensor | None
+    box: Tensor | None
 
     @property
     def count(self) -> int:
@@ -46,7 +45,7 @@ def check_mask(mask: Tensor, connectivity: int) -> None:
 
 
 def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | None = None,
-                         max_depth_step: float = 0.0) -> Components:
+                         max_depth_step: float = 0.0, measure: bool = True) -> Components:
     """Label the connected foreground regions of ``mask``.
 
     Args:
@@ -56,6 +55,9 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
             are connected only where their depths differ by at most ``max_depth_step`` times the
             nearer one.
         max_depth_step: relative depth step, used with ``depth`` (> 0).
+        measure: also compute centroids and boxes. Without them the labelling skips the
+            per-pixel atomics on each component's sums, which serialise on a large component
+            (a whole-image depth segment) on the GPU; the areas come from a histogram of labels.
     """
     check_mask(mask, connectivity)
     if depth is not None and (depth.shape != mask.shape or depth.dtype != torch.float32 or not max_depth_step > 0):
@@ -68,7 +70,6 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
     i32 = dict(dtype=torch.int32, device=device)
     parent = torch.empty(n, **i32)
     is_root = torch.empty(n, **i32)
-    rank = torch.empty(n, **i32)
     labels = torch.empty(n, **i32)
     if depth is None:
         depth_flat, step = torch.zeros(1, dtype=torch.float32, device=device), 0.0
@@ -79,13 +80,18 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
         wp.launch(ccl.init_parents_kernel, dim=(height, width), inputs=[view(m)], outputs=[view(parent)], device=wd)
         wp.launch(ccl.union_kernel, dim=(height, width),
                   inputs=[view(m), int(connectivity == 8), view(depth_flat), step, view(parent)], device=wd)
-        wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], device=wd)
-        wp.launch(ccl.mark_roots_kernel, dim=n, inputs=[view(parent)], outputs=[view(is_root)], device=wd)
-        warp.utils.array_scan(array(is_root), array(rank), inclusive=False)
-        count = int(rank[-1] + is_root[-1]) if n > 0 else 0
+        wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], outputs=[view(is_root)], device=wd)
+        roots_upto = torch.cumsum(is_root, 0, dtype=torch.int32)
+        rank = (roots_upto - is_root).contiguous()
+        count = int(roots_upto[-1]) if n > 0 else 0
+        if not measure:
+            wp.launch(ccl.label_kernel, dim=n, inputs=[view(parent), view(rank)], outputs=[view(labels)], device=wd)
+            area = torch.bincount(labels, minlength=count + 1)[1:].to(torch.int32)
+            return Components(labels.reshape(height, width), area, None, None)
         area = torch.zeros(count, **i32)
         sum_xy = torch.zeros((count, 2), dtype=torch.float64, device=device)
-        box = torch.tensor([width, height, -1, -1], **i32).repeat(count, 1)
+        box = torch.empty((count, 4), **i32)
+        box[:, 0], box[:, 1], box[:, 2:] = width, height, -1
         wp.launch(ccl.label_and_measure_kernel, dim=n, inputs=[view(parent), view(rank), width],
                   outputs=[view(labels), view(area), view(sum_xy), view(box)], device=wd)
     centroid = sum_xy / area[:, None].to(torch.float64)

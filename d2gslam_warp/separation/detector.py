@@ -40,5 +40,5 @@ class Detection:
 def detect_dynamic(r_g: Residual, threshold: float, min_area: int, connectivity: int = 8) -> Detection:
     """Binarise |R_g| at ``threshold`` metres (valid pixels only) and keep components of more than
     ``min_area`` pixels."""
-    components = connected_components(r_g.valid & (r_g.value.abs() > threshold), connectivity)
+    components = connected_components(r_g.valid & (r_g.value.abs() > threshold), connectivity, measure=False)
     return Detection(components, components.area > min_area)

@@ -44,6 +44,29 @@ def seeded_regions(components: Components, xy: Tensor) -> Tensor:
     return seeded
 
 
+def depth_segments(depth: Tensor, max_step: float) -> Components:
+    """The depth-continuous segments of a frame: 4-connected regions of valid depth ``depth``
+    [H, W] (metres, 0 = none) whose neighbours differ by at most ``max_step`` of the nearer depth."""
+    return connected_components(depth > 0, 4, depth, max_step, measure=False)
+
+
+def segments_covered(segments: Components, region: Tensor, min_share: float) -> Tensor:
+    """[K + 1] bool: label 1..K has at least ``min_share`` of its pixels in ``region`` [H, W] bool;
+    label 0 False."""
+    hits = torch.bincount(segments.labels.long()[region], minlength=segments.count + 1).double()
+    area = torch.cat([hits.new_ones(1), segments.area.double().clamp(min=1)])
+    covered = hits / area >= min_share
+    covered[0] = False
+    return covered
+
+
+def grow_carried(carried: Tensor, depth: Tensor, max_step: float, min_share: float) -> Tensor:
+    """[H, W] bool union of the depth segments of ``depth`` of which at least ``min_share`` is in
+    the ``carried`` [H, W] bool mask."""
+    segments = depth_segments(depth, max_step)
+    return segments_covered(segments, carried, min_share)[segments.labels.long()]
+
+
 def grow_prompts(points_xy: Tensor, candidates: Tensor, covered: Tensor, depth: Tensor, max_step: float,
                  min_share: float, carried: Tensor | None = None, carry_share: float = 0.5) -> Tensor:
     """[H, W] bool pixels the prompts grow into (module docstring).
@@ -56,23 +79,20 @@ def grow_prompts(points_xy: Tensor, candidates: Tensor, covered: Tensor, depth: 
         depth: [H, W] float32 depth, metres, 0 = none.
         max_step: largest relative depth step between neighbouring pixels of one segment.
         min_share: a prompted segment with at least this share of candidates is taken whole.
+        carried: [H, W] bool the previous frame's mask carried into this one (``carry.carry_mask``),
+            or None; a segment with at least ``carry_share`` of its pixels in it is taken whole.
     """
     height, width = candidates.shape
     xy = points_xy.round().long()
     xy = xy[(xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)]
     if xy.shape[0] == 0 and carried is None:
         return torch.zeros_like(candidates)
-    segments = connected_components(depth > 0, 4, depth, max_step)
-    labels = segments.labels.long()
-    in_front = torch.bincount(labels[candidates & covered], minlength=segments.count + 1)
-    share = in_front[1:].double() / segments.area.clamp(min=1).double()
-    whole = seeded_regions(segments, xy) & torch.cat([share.new_zeros(1, dtype=torch.bool), share >= min_share])
+    segments = depth_segments(depth, max_step)
+    whole = seeded_regions(segments, xy) & segments_covered(segments, candidates & covered, min_share)
     if carried is not None:
-        kept = torch.bincount(labels[carried], minlength=segments.count + 1)[1:].double()
-        kept = kept / segments.area.clamp(min=1).double() >= carry_share
-        whole |= torch.cat([kept.new_zeros(1), kept])
-    parts = connected_components(candidates, 4, depth, max_step)
-    return whole[labels] | seeded_regions(parts, xy)[parts.labels.long()]
+        whole |= segments_covered(segments, carried, carry_share)
+    parts = connected_components(candidates, 4, depth, max_step, measure=False)
+    return whole[segments.labels.long()] | seeded_regions(parts, xy)[parts.labels.long()]
 
 
 def dilate(mask: Tensor, radius: int) -> Tensor:

@@ -33,7 +33,7 @@ def vanished_pixels(depth: Tensor, later_depth: Tensor, T_lk: Tensor, intrinsics
             edges under a small pose error).
     """
     r = geometric_residual(depth, later_depth, T_lk, intrinsics)
-    components = connected_components(r.valid & (r.value > margin), 8)
+    components = connected_components(r.valid & (r.value > margin), 8, measure=False)
     return Detection(components, components.area > min_area).mask()
 
 

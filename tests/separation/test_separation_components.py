@@ -86,6 +86,10 @@ def test_matches_opencv(name, connectivity, device):
     # documented numbering: in raster order of each component's first pixel
     first = [np.flatnonzero(labels.ravel() == k)[0] for k in range(1, out.count + 1)]
     assert first == sorted(first)
+    # without measuring: the same labels, areas from the label histogram, no centroids or boxes
+    quick = connected_components(torch.from_numpy(mask).to(device), connectivity, measure=False)
+    assert torch.equal(quick.labels, out.labels) and torch.equal(quick.area, out.area)
+    assert quick.centroid is None and quick.box is None
 
 
 def test_spiral_is_one_long_component():

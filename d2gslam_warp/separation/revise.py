@@ -1,0 +1,60 @@
+"""Revising the masks of the frames just before a mover was first found.
+
+Two-frame geometry finds a slow mover only once it has moved enough, often a few frames after it
+came into view, and meanwhile those frames were tracked and mapped with the mover in them (frame 0
+always is: nothing can be seen to move yet). Once a frame's mask holds the mover, it is carried
+back one frame at a time (``carry.carry_mask`` through the estimated relative pose, each earlier
+frame's depth-continuous segments taken whole where mostly covered, ``refine.grow_carried``) for as
+long as that adds pixels, over a window of recent frames. The caller takes the added pixels out of
+the keyframes among them and the Gaussians mapped from there out of the map.
+"""
+
+from dataclasses import dataclass
+
+from torch import Tensor
+
+from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.resolution import length_at_resolution
+from d2gslam_warp.separation.carry import carry_mask
+from d2gslam_warp.separation.refine import dilate, grow_carried
+
+
+@dataclass
+class RecentFrame:
+    """A frame inside the revision window.
+
+    Attributes:
+        obs: the frame.
+        T_cw: [4, 4] its estimated world-to-camera pose.
+        dynamic: [H, W] bool its motion mask of record so far.
+    """
+
+    obs: Observation
+    T_cw: Tensor
+    dynamic: Tensor
+
+
+def revise_backwards(recent: list[RecentFrame], cfg: SeparationConfig) -> list[tuple[RecentFrame, Tensor]]:
+    """Carry the last frame's mask back through the earlier frames of ``recent`` (oldest first),
+    updating their ``dynamic`` masks in place.
+
+    Returns:
+        (frame, added [H, W] bool pixels) for each earlier frame whose mask grew, newest first; the
+        walk stops at the first frame that gains nothing.
+    """
+    revised = []
+    later = recent[-1]
+    for earlier in reversed(recent[:-1]):
+        k = earlier.obs.intrinsics
+        T_le = later.T_cw @ se3_inverse(earlier.T_cw)
+        carried = carry_mask(earlier.obs.depth, later.dynamic, T_le, k)
+        grown = grow_carried(carried, earlier.obs.depth, cfg.depth_step, cfg.carry_share)
+        added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.dynamic
+        if not bool(added.any()):
+            break
+        earlier.dynamic = earlier.dynamic | added
+        revised.append((earlier, added))
+        later = earlier
+    return revised
