@@ -7,7 +7,8 @@ SLAM. Every frame from the third on is separated against the frame before it at 
 pose, with the detector's hold and the carried mask as in the pipeline. Stages, as ``motion_mask`` charges
 them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected components and area test),
 ``r_p`` (static-map render + prediction residual + tau_d), ``prompts`` (coarse components, box
-detector when the segmenter has one, filtering), ``refiner`` (segmenter + union + dilation).
+detector when the segmenter has one, filtering), ``refiner`` (segmenter + union + dilation),
+``carry`` (the held mask carried into the frame).
 The first three frames are warm-up (kernel loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and
@@ -43,7 +44,7 @@ from d2gslam_warp.separation.motion_mask import motion_mask
 from d2gslam_warp.separation.segmenter import make_segmenter
 from d2gslam_warp.timing import StageClock
 
-STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner")
+STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner", "carry")
 WARMUP = 3
 SEED_FRAMES = (0, 20, 40, 59)
 TARGET_MS = 10.0

@@ -132,8 +132,9 @@ class SeparationConfig:
     segment_share: float = doc("A prompt takes its whole depth-continuous segment when at least this share of it "
                                "lies in front of the static map (else only those pixels).", 0.1)
     carry_share: float = doc("While the hold lasts, a depth-continuous segment of which at least this share is "
-                             "covered by the previous frame's mask, carried into the frame through the relative pose, "
-                             "is taken whole (a slow mover the map has absorbed); > 1 switches carrying off.", 0.5)
+                             "covered by the previous frame's mask, carried into the frame through the relative "
+                             "pose, stays masked (a slow mover the map has absorbed), for at most hold_frames frames "
+                             "without evidence of its own; > 1 switches carrying off.", 0.5)
     recheck: bool = doc("After tracking a frame whose mask holds anything, compute the mask again at the tracked "
                         "pose; that mask is the one mapped with, carried on and written (tracking uses the one "
                         "at the predicted pose).", True)

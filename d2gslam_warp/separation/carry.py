@@ -2,9 +2,9 @@
 
 A slow mover shifts too little between two frames for the detector, and once the map holds it
 (mapped while the mask missed it) the frame no longer sees it in front of the map either. The
-previous mask, looked up through the predicted relative pose, still covers most of the mover:
-the refiner takes a depth-continuous segment whole when enough of it is covered
-(``refine.grow_prompts``).
+previous mask, looked up through the relative pose, still covers most of the mover: a
+depth-continuous segment mostly covered by it stays masked (``motion_mask``), for a bounded
+number of frames without fresh evidence (the carried pixels' age).
 """
 
 import torch
@@ -13,15 +13,16 @@ from torch import Tensor
 from d2gslam_warp.data.frame import Intrinsics
 
 
-def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Tensor:
-    """[H, W] bool current pixels whose back-projection lands, in the other camera, on a pixel of
-    ``mask_prev`` (nearest pixel; backward lookup, so every current pixel gets an answer and the
-    carried mask has no splatting holes).
+def carry_values(depth: Tensor, values_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics, fill) -> Tensor:
+    """[H, W] the other frame's ``values_prev`` [H, W] (any dtype) at the pixel where each current
+    pixel's back-projection lands in the other camera (nearest pixel; backward lookup, so every
+    current pixel gets an answer and the carried image has no splatting holes), ``fill`` where
+    the pixel has no depth or lands behind that camera or off its image.
 
     Args:
-        depth: [H, W] float32 current depth, metres, 0 = none (never carried).
-        mask_prev: [H, W] bool the other frame's motion mask (the previous frame's, or a later
-            frame's when masks are revised backwards).
+        depth: [H, W] float32 current depth, metres, 0 = none.
+        values_prev: [H, W] the other frame's image (the previous frame's, or a later frame's when
+            masks are revised backwards).
         T_pc: [4, 4] relative pose, current camera -> the other frame's camera.
         intrinsics: the camera of both frames.
     """
@@ -38,4 +39,11 @@ def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intri
     up = torch.round(k.fx * x_p[..., 0] / z_safe + k.cx).long()
     vp = torch.round(k.fy * x_p[..., 1] / z_safe + k.cy).long()
     inside = ahead & (up >= 0) & (up < width) & (vp >= 0) & (vp < height)
-    return inside & mask_prev[vp.clamp(0, height - 1), up.clamp(0, width - 1)]
+    looked_up = values_prev[vp.clamp(0, height - 1), up.clamp(0, width - 1)]
+    return torch.where(inside, looked_up, torch.full_like(looked_up, fill))
+
+
+def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Tensor:
+    """[H, W] bool current pixels that land on a pixel of the other frame's ``mask_prev`` [H, W]
+    bool (``carry_values``)."""
+    return carry_values(depth, mask_prev, T_pc, intrinsics, False)

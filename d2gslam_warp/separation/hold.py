@@ -1,7 +1,5 @@
 """The detector's hold (``separation.hold_frames``) across frames."""
 
-from torch import Tensor
-
 from d2gslam_warp.separation.motion_mask import MotionMask
 
 
@@ -14,10 +12,10 @@ class Hold:
         self.since_detection: int | None = None
         self.previous: MotionMask | None = None
 
-    def held(self) -> Tensor | None:
-        """[H, W] bool the previous mask, or None when there is none or the hold has run out."""
+    def held(self) -> MotionMask | None:
+        """The previous mask, or None when there is none or the hold has run out."""
         recent = self.since_detection is not None and self.since_detection < self.frames
-        return self.previous.dynamic if recent and self.previous.masked else None
+        return self.previous if recent and self.previous.masked else None
 
     def remember(self, mask: MotionMask) -> None:
         """Take the frame's mask of record."""

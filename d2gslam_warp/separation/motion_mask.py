@@ -11,14 +11,17 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.boxes import Boxes
-from d2gslam_warp.separation.carry import carry_mask
+from d2gslam_warp.separation.carry import carry_values
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.prompts import boxes_touching, point_prompts
-from d2gslam_warp.separation.refine import dilate, in_front_of_map
+from d2gslam_warp.separation.refine import carried_segments, dilate, in_front_of_map
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 from d2gslam_warp.separation.segmenter import Prompts, Segmenter
 from d2gslam_warp.timing import StageClock
+
+UNMASKED = 255
+"""``MotionMask.age`` of a pixel outside the mask."""
 
 
 @dataclass
@@ -30,21 +33,47 @@ class MotionMask:
         detected: whether the detector found moving content in this frame.
         prompts: number of point prompts given to the segmenter.
         masked: whether ``dynamic`` holds any pixel.
+        age: [H, W] uint8 frames since a masked pixel last had evidence of its own: 0 on the
+            coarse regions and the refined masks, n + 1 on a segment kept only by carrying a mask
+            of age n, UNMASKED outside the mask.
     """
 
     dynamic: Tensor
     detected: bool
     prompts: int
     masked: bool
+    age: Tensor
 
 
 def no_motion(obs: Observation) -> MotionMask:
     """The mask of a frame without moving content."""
-    return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0, False)
+    return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0, False,
+                      torch.full_like(obs.depth, UNMASKED, dtype=torch.uint8))
+
+
+def carried_on(obs: Observation, held: MotionMask, T_pc: Tensor, cfg: SeparationConfig, fresh: Tensor,
+               radius: int) -> tuple[Tensor, Tensor]:
+    """The part of the mask kept only by carrying ``held`` into ``obs`` (``carry.py``): the depth
+    segments at least ``carry_share`` covered by held pixels younger than ``hold_frames``, dilated by
+    ``radius``, less ``fresh`` [H, W] bool. Returns that [H, W] bool part and [H, W] uint8 its
+    ages: one more than the youngest held pixel on the segment, UNMASKED - 1 on the dilation ring
+    (never carried again), UNMASKED elsewhere."""
+    carried_age = carry_values(obs.depth, held.age, T_pc, obs.intrinsics, UNMASKED)
+    live = carried_age < cfg.hold_frames
+    segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
+    labels = segments.labels.long()
+    youngest = torch.full((segments.count + 1,), UNMASKED, dtype=torch.int16, device=labels.device)
+    youngest = youngest.scatter_reduce(0, labels[live], carried_age[live].to(torch.int16), "amin")
+    stale = dilate(whole, radius) & ~fresh
+    age = torch.full_like(carried_age, UNMASKED)
+    age[stale] = UNMASKED - 1
+    kept = whole & ~fresh
+    age[kept] = (youngest[labels[kept]] + 1).to(torch.uint8)
+    return stale, age
 
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
-                cfg: SeparationConfig, segmenter: Segmenter, held: Tensor | None = None,
+                cfg: SeparationConfig, segmenter: Segmenter, held: MotionMask | None = None,
                 clock: StageClock | None = None) -> MotionMask:
     """The motion mask of ``obs``.
 
@@ -56,15 +85,15 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             when there is moving content to mask, so frames without any cost no render.
         cfg: thresholds.
         segmenter: turns the prompts into object masks (``separation/segmenter.py``).
-        held: [H, W] bool the previous frame's motion mask, while the detector's last verdict of
-            moving content is recent (``separation.hold_frames``); None otherwise. Between two
-            frames a slow mover may shift too little for the detector: when it stays quiet, coarse
-            regions that touch the previous mask are the prompts. When it fires, its own regions
-            are, so a wrong mask is not carried on while the detector sees the scene. Either way
-            the held mask, carried through ``T_pc``, hands the refiner the segments it mostly
-            covers (``separation.carry_share``).
+        held: the previous frame's motion mask, while the detector's last verdict of moving
+            content is recent (``separation.hold_frames``); None otherwise. Between two frames a
+            slow mover may shift too little for the detector: when it stays quiet, coarse regions
+            that touch the previous mask are the prompts. When it fires, its own regions are, so a
+            wrong mask is not carried on while the detector sees the scene. Either way the held
+            mask, carried through ``T_pc``, keeps the segments it mostly covers
+            (``separation.carry_share``; ``carried_on``).
         clock: charges the stages' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
-            ``prompts`` (coarse components, box detector, filtering) and ``refiner``.
+            ``prompts`` (coarse components, box detector, filtering), ``refiner`` and ``carry``.
     """
     lap = clock.lap if clock is not None else (lambda name: None)
     k = obs.intrinsics
@@ -75,7 +104,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
     lap("detector_ccl")
     if not fired and held is None:
         return no_motion(obs)
-    confirmed = detection.mask() if fired else held
+    confirmed = detection.mask() if fired else held.dynamic
     static_render = render_static()
     depth_render = static_render.depth.detach()
     alpha = static_render.alpha.detach()
@@ -87,10 +116,14 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
     boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
     candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
     lap("prompts")
-    carried = None if held is None else carry_mask(obs.depth, held, T_pc, k)
-    refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates, alpha > cfg.min_alpha, carried))
+    refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates, alpha > cfg.min_alpha))
     radius = length_at_resolution(cfg.dilation, k.width, k.height)
     dynamic = dilate(coarse | refined, radius)
-    masked = bool(dynamic.any())
+    age = torch.where(dynamic, 0, UNMASKED).to(torch.uint8)
     lap("refiner")
-    return MotionMask(dynamic, fired, int(points.shape[0]), masked)
+    if held is not None:
+        stale, stale_age = carried_on(obs, held, T_pc, cfg, dynamic, radius)
+        dynamic = dynamic | stale
+        age = torch.minimum(age, stale_age)
+        lap("carry")
+    return MotionMask(dynamic, fired, int(points.shape[0]), bool(dynamic.any()), age)

@@ -63,12 +63,18 @@ def segments_covered(segments: Components, region: Tensor, min_share: float) -> 
 def grow_carried(carried: Tensor, depth: Tensor, max_step: float, min_share: float) -> Tensor:
     """[H, W] bool union of the depth segments of ``depth`` of which at least ``min_share`` is in
     the ``carried`` [H, W] bool mask."""
+    return carried_segments(carried, depth, max_step, min_share)[1]
+
+
+def carried_segments(carried: Tensor, depth: Tensor, max_step: float, min_share: float) -> tuple[Components, Tensor]:
+    """The depth segments of ``depth`` and [H, W] bool the union of those of which at least
+    ``min_share`` is in the ``carried`` [H, W] bool mask."""
     segments = depth_segments(depth, max_step)
-    return segments_covered(segments, carried, min_share)[segments.labels.long()]
+    return segments, segments_covered(segments, carried, min_share)[segments.labels.long()]
 
 
 def grow_prompts(points_xy: Tensor, candidates: Tensor, covered: Tensor, depth: Tensor, max_step: float,
-                 min_share: float, carried: Tensor | None = None, carry_share: float = 0.5) -> Tensor:
+                 min_share: float) -> Tensor:
     """[H, W] bool pixels the prompts grow into (module docstring).
 
     Args:
@@ -79,18 +85,14 @@ def grow_prompts(points_xy: Tensor, candidates: Tensor, covered: Tensor, depth: 
         depth: [H, W] float32 depth, metres, 0 = none.
         max_step: largest relative depth step between neighbouring pixels of one segment.
         min_share: a prompted segment with at least this share of candidates is taken whole.
-        carried: [H, W] bool the previous frame's mask carried into this one (``carry.carry_mask``),
-            or None; a segment with at least ``carry_share`` of its pixels in it is taken whole.
     """
     height, width = candidates.shape
     xy = points_xy.round().long()
     xy = xy[(xy[:, 0] >= 0) & (xy[:, 0] < width) & (xy[:, 1] >= 0) & (xy[:, 1] < height)]
-    if xy.shape[0] == 0 and carried is None:
+    if xy.shape[0] == 0:
         return torch.zeros_like(candidates)
     segments = depth_segments(depth, max_step)
     whole = seeded_regions(segments, xy) & segments_covered(segments, candidates & covered, min_share)
-    if carried is not None:
-        whole |= segments_covered(segments, carried, carry_share)
     parts = connected_components(candidates, 4, depth, max_step, measure=False)
     return whole[segments.labels.long()] | seeded_regions(parts, xy)[parts.labels.long()]
 

@@ -43,8 +43,6 @@ class Prompts:
         candidates: [H, W] bool pixels in front of the static map (``refine.in_front_of_map``).
         covered: [H, W] bool pixels where the static map renders a surface (alpha above
             ``separation.min_alpha``).
-        carried: [H, W] bool the previous frame's mask carried into this frame
-            (``carry.carry_mask``) while the hold lasts, else None.
     """
 
     rgb: Tensor
@@ -53,7 +51,6 @@ class Prompts:
     boxes: Boxes
     candidates: Tensor
     covered: Tensor
-    carried: Tensor | None = None
 
 
 class GeometricSegmenter:
@@ -64,11 +61,9 @@ class GeometricSegmenter:
     def __init__(self, cfg: SeparationConfig):
         self.depth_step = cfg.depth_step
         self.segment_share = cfg.segment_share
-        self.carry_share = cfg.carry_share
 
     def grow(self, points_xy: Tensor, p: Prompts) -> Tensor:
-        return grow_prompts(points_xy, p.candidates, p.covered, p.depth, self.depth_step, self.segment_share,
-                            p.carried, self.carry_share)
+        return grow_prompts(points_xy, p.candidates, p.covered, p.depth, self.depth_step, self.segment_share)
 
     def segment(self, p: Prompts) -> Tensor:
         """[H, W] bool object masks of the prompts."""

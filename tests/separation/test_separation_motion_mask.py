@@ -10,7 +10,7 @@ from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.eval.masks import mask_scores
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
-from d2gslam_warp.separation.motion_mask import motion_mask
+from d2gslam_warp.separation.motion_mask import UNMASKED, MotionMask, motion_mask
 from d2gslam_warp.separation.segmenter import GeometricSegmenter
 
 
@@ -45,6 +45,11 @@ def test_masks_match_ground_truth_with_a_perfect_map(paired, device):
     assert np.mean([s["iou"] for s in scores]) > 0.8
 
 
+def fresh(dynamic: torch.Tensor) -> MotionMask:
+    """A held mask whose every pixel had evidence of its own in its frame."""
+    return MotionMask(dynamic, True, 0, bool(dynamic.any()), torch.where(dynamic, 0, UNMASKED).to(torch.uint8))
+
+
 def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     """Current and previous frame identical (R_g = 0, the detector stays quiet), a box at 1.5 m
     (rows 10..24, columns 10..29) before a wall at 3 m; the map holds the wall and the box's left
@@ -68,12 +73,39 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     box[10:25, 10:30] = True
     held = torch.zeros_like(box)
     held[12:20, 25:35] = True
-    result = motion_mask(*args, held)
+    result = motion_mask(*args, fresh(held))
     assert not result.detected and result.prompts == 1
     assert torch.equal(result.dynamic, box)
     elsewhere = torch.zeros_like(box)
     elsewhere[30:40, 40:50] = True
-    result = motion_mask(*args, elsewhere)
+    result = motion_mask(*args, fresh(elsewhere))
     right_half = box.clone()
     right_half[:, :20] = False
     assert result.prompts == 0 and torch.equal(result.dynamic, right_half)
+
+
+def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
+    """The box of the test above is entirely in the map (no coarse region, no candidate) and the
+    detector is quiet: only carrying keeps it. A held box of age 0 is kept, with age 1, and one of
+    age hold_frames - 1 too, with age hold_frames; one of age hold_frames is dropped."""
+    from d2gslam_warp.data.frame import Intrinsics
+
+    k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
+    depth = torch.full((48, 64), 3.0)
+    depth[10:25, 10:30] = 1.5
+    obs = Observation(1, 0.0, torch.zeros(48, 64, 3), depth, k)
+    previous = Observation(0, 0.0, torch.zeros(48, 64, 3), depth.clone(), k)
+    render = RenderOutput(torch.zeros(48, 64, 3), depth.clone(), torch.ones_like(depth))
+    cfg = SeparationConfig(dilation=0)
+    args = (obs, previous, torch.eye(4), lambda: render, cfg, GeometricSegmenter(cfg))
+    box = torch.zeros(48, 64, dtype=torch.bool)
+    box[10:25, 10:30] = True
+    for age, kept in ((0, True), (cfg.hold_frames - 1, True), (cfg.hold_frames, False)):
+        held = MotionMask(box, True, 0, True, torch.where(box, age, UNMASKED).to(torch.uint8))
+        result = motion_mask(*args, held)
+        assert not result.detected
+        if kept:
+            assert torch.equal(result.dynamic, box)
+            assert torch.equal(result.age, torch.where(box, age + 1, UNMASKED).to(torch.uint8))
+        else:
+            assert not result.masked

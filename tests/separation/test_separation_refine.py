@@ -4,7 +4,7 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.separation.refine import dilate, grow_prompts, in_front_of_map
+from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts, in_front_of_map
 
 
 def scene(device: str):
@@ -118,8 +118,8 @@ def test_a_segment_mostly_under_the_carried_mask_is_taken_whole(device):
     carried = torch.zeros_like(a)
     carried[10:30, 3:14] = True
     none = torch.zeros((0, 2), device=device)
-    assert torch.equal(grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1, carried, 0.5), a)
-    assert not grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1, carried, 0.7).any()
+    assert torch.equal(grow_carried(carried, depth, 0.05, 0.5), a)
+    assert not grow_carried(carried, depth, 0.05, 0.7).any()
     assert not grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1).any()
 
 
