@@ -135,6 +135,10 @@ class SeparationConfig:
                              "covered by the previous frame's mask, carried into the frame through the relative "
                              "pose, stays masked (a slow mover the map has absorbed), for at most hold_frames frames "
                              "without evidence of its own; > 1 switches carrying off.", 0.5)
+    confirm_frames: int = doc("A masked pixel is carried forward (carry) or back (revision) only once the mask has had "
+                              "evidence of its own there in at least this many frames, counted along the carried "
+                              "mask: a false detection that lasts one frame (a depth edge misregistered by a pixel) "
+                              "then stays in its frame; 1 carries everything.", 2)
     recheck: bool = doc("After tracking a frame whose mask holds anything, compute the mask again at the tracked "
                         "pose; that mask is the one mapped with, carried on and written (tracking uses the one "
                         "at the predicted pose).", True)
@@ -320,6 +324,7 @@ def validate_optimisation(config: Config) -> None:
          lambda v: v >= 0, "must be >= 0"),
         ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("separation", ("hold_frames",), lambda v: v >= 0, "must be >= 0"),
+        ("separation", ("confirm_frames",), lambda v: 1 <= v <= 254, "must be in [1, 254]"),
         ("separation", ("box_score",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
         ("separation", ("segment_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
         ("separation", ("carry_share",), lambda v: v > 0, "must be positive"),

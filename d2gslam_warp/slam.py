@@ -4,12 +4,11 @@ Frame 0 fixes the world frame (its camera-to-world pose is the identity) and see
 (it is taken to be static). Every later frame: constant-velocity prediction, the motion mask at
 the predicted pose, render-based tracking on the static pixels, the motion mask again at the
 tracked pose when the first one holds anything (the mask of record: mapped with, held for the
-next frame and written; a mispredicted pose makes whole surfaces look as if they had moved), the
-mask carried back over the recent frames that missed the mover (``separation/revise.py``), and,
-when it is a keyframe, map
-expansion where the map does not explain the frame's static pixels, removal of the surfaces of
-earlier keyframes that it sees through (from their static pixels and from the map), keyframe
-optimisation and pruning.
+next frame and written; a mispredicted pose makes whole surfaces look as if they had moved), its
+confirmed part carried back over the recent frames that missed the mover
+(``separation/revise.py``), and, when it is a keyframe, map expansion where the map does not
+explain the frame's static pixels, removal of the surfaces of earlier keyframes that it sees
+through (from their static pixels and from the map), keyframe optimisation and pruning.
 """
 
 import math
@@ -123,7 +122,7 @@ class StaticSlam:
             self.recent.append(RecentFrame(obs, T_cw, mask.dynamic))
             revised = {}
             if self.config.separation.enabled and mask.masked and not failed:
-                revised = self.revise_recent()
+                revised = self.revise_recent(mask.confirmed(self.config.separation.confirm_frames))
                 clock.lap("revise")
             stages = clock.ms
             synchronize(self.device)
@@ -186,11 +185,12 @@ class StaticSlam:
         return on_vanished_surface(self.map.means.detach(), kf.T_cw, kf.obs.depth, pixels, kf.obs.intrinsics,
                                    self.config.separation.geometric_threshold)
 
-    def revise_recent(self) -> dict[int, Tensor]:
-        """Carry the newest mask back over the recent frames (``separation/revise.py``); the pixels
-        it adds leave the static pixels of the keyframes among them, and the Gaussians on them the
-        map. Returns the revised masks by frame index."""
-        revised = revise_backwards(list(self.recent), self.config.separation)
+    def revise_recent(self, confirmed: Tensor) -> dict[int, Tensor]:
+        """Carry ``confirmed`` [H, W] bool, the confirmed part of the newest mask, back over the
+        recent frames (``separation/revise.py``); the pixels it adds leave the static pixels of the
+        keyframes among them, and the Gaussians on them the map. Returns the revised masks by frame
+        index."""
+        revised = revise_backwards(list(self.recent), confirmed, self.config.separation)
         keyframes = {kf.obs.index: kf for kf in self.keyframes[-len(self.recent):]}
         remove = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
         for frame, added in revised:

@@ -36,6 +36,10 @@ class MotionMask:
         age: [H, W] uint8 frames since a masked pixel last had evidence of its own: 0 on the
             coarse regions and the refined masks, n + 1 on a segment kept only by carrying a mask
             of age n, UNMASKED outside the mask.
+        seen: [H, W] uint8 frames (at most 255) in which the mask had evidence of its own at a
+            pixel, counted along the carried mask: one more than the carried count where there is
+            evidence now, the most seen held pixel's count on a segment kept only by carrying, 0
+            elsewhere. Carrying and revision take only pixels seen in ``confirm_frames`` frames.
     """
 
     dynamic: Tensor
@@ -43,33 +47,61 @@ class MotionMask:
     prompts: int
     masked: bool
     age: Tensor
+    seen: Tensor
+
+    def confirmed(self, frames: int) -> Tensor:
+        """[H, W] bool masked pixels seen in at least ``frames`` frames."""
+        return self.dynamic & (self.seen >= frames)
 
 
 def no_motion(obs: Observation) -> MotionMask:
     """The mask of a frame without moving content."""
     return MotionMask(torch.zeros_like(obs.depth, dtype=torch.bool), False, 0, False,
-                      torch.full_like(obs.depth, UNMASKED, dtype=torch.uint8))
+                      torch.full_like(obs.depth, UNMASKED, dtype=torch.uint8),
+                      torch.zeros_like(obs.depth, dtype=torch.uint8))
+
+
+@dataclass
+class Carried:
+    """What carrying the held mask into a frame gives (``carried_on``).
+
+    Attributes:
+        stale: [H, W] bool the part of the mask kept only by carrying.
+        age: [H, W] uint8 its ages: one more than the youngest live held pixel on its segment,
+            UNMASKED - 1 on the dilation ring (never carried again), UNMASKED elsewhere.
+        seen: [H, W] uint8 its counts: the most seen live held pixel's on its segment, 0 elsewhere.
+        seen_before: [H, W] uint8 every pixel's held count, looked up through the relative pose.
+    """
+
+    stale: Tensor
+    age: Tensor
+    seen: Tensor
+    seen_before: Tensor
 
 
 def carried_on(obs: Observation, held: MotionMask, T_pc: Tensor, cfg: SeparationConfig, fresh: Tensor,
-               radius: int) -> tuple[Tensor, Tensor]:
-    """The part of the mask kept only by carrying ``held`` into ``obs`` (``carry.py``): the depth
-    segments at least ``carry_share`` covered by held pixels younger than ``hold_frames``, dilated by
-    ``radius``, less ``fresh`` [H, W] bool. Returns that [H, W] bool part and [H, W] uint8 its
-    ages: one more than the youngest held pixel on the segment, UNMASKED - 1 on the dilation ring
-    (never carried again), UNMASKED elsewhere."""
-    carried_age = carry_values(obs.depth, held.age, T_pc, obs.intrinsics, UNMASKED)
-    live = carried_age < cfg.hold_frames
+               radius: int) -> Carried:
+    """Carry ``held`` into ``obs`` (``carry.py``): the depth segments at least ``carry_share``
+    covered by live held pixels (younger than ``hold_frames``, seen in ``confirm_frames`` frames),
+    dilated by ``radius``, less ``fresh`` [H, W] bool, stay masked."""
+    k = obs.intrinsics
+    carried_age = carry_values(obs.depth, held.age, T_pc, k, UNMASKED)
+    seen_before = carry_values(obs.depth, held.seen, T_pc, k, 0)
+    live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames)
     segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
     labels = segments.labels.long()
     youngest = torch.full((segments.count + 1,), UNMASKED, dtype=torch.int16, device=labels.device)
     youngest = youngest.scatter_reduce(0, labels[live], carried_age[live].to(torch.int16), "amin")
+    most_seen = torch.zeros((segments.count + 1,), dtype=torch.int16, device=labels.device)
+    most_seen = most_seen.scatter_reduce(0, labels[live], seen_before[live].to(torch.int16), "amax")
     stale = dilate(whole, radius) & ~fresh
     age = torch.full_like(carried_age, UNMASKED)
     age[stale] = UNMASKED - 1
     kept = whole & ~fresh
     age[kept] = (youngest[labels[kept]] + 1).to(torch.uint8)
-    return stale, age
+    seen = torch.zeros_like(seen_before)
+    seen[kept] = most_seen[labels[kept]].to(torch.uint8)
+    return Carried(stale, age, seen, seen_before)
 
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
@@ -90,8 +122,9 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             slow mover may shift too little for the detector: when it stays quiet, coarse regions
             that touch the previous mask are the prompts. When it fires, its own regions are, so a
             wrong mask is not carried on while the detector sees the scene. Either way the held
-            mask, carried through ``T_pc``, keeps the segments it mostly covers
-            (``separation.carry_share``; ``carried_on``).
+            mask, carried through ``T_pc``, keeps the segments it mostly covers with pixels
+            confirmed in ``separation.confirm_frames`` frames (``separation.carry_share``;
+            ``carried_on``).
         clock: charges the stages' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
             ``prompts`` (coarse components, box detector, filtering), ``refiner`` and ``carry``.
     """
@@ -120,10 +153,12 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
     radius = length_at_resolution(cfg.dilation, k.width, k.height)
     dynamic = dilate(coarse | refined, radius)
     age = torch.where(dynamic, 0, UNMASKED).to(torch.uint8)
+    seen = dynamic.to(torch.uint8)
     lap("refiner")
     if held is not None:
-        stale, stale_age = carried_on(obs, held, T_pc, cfg, dynamic, radius)
-        dynamic = dynamic | stale
-        age = torch.minimum(age, stale_age)
+        carried = carried_on(obs, held, T_pc, cfg, dynamic, radius)
+        seen = torch.where(dynamic, carried.seen_before.clamp(max=254) + 1, carried.seen)
+        dynamic = dynamic | carried.stale
+        age = torch.minimum(age, carried.age)
         lap("carry")
-    return MotionMask(dynamic, fired, int(points.shape[0]), bool(dynamic.any()), age)
+    return MotionMask(dynamic, fired, int(points.shape[0]), bool(dynamic.any()), age, seen)

@@ -2,11 +2,13 @@
 
 Two-frame geometry finds a slow mover only once it has moved enough, often a few frames after it
 came into view, and meanwhile those frames were tracked and mapped with the mover in them (frame 0
-always is: nothing can be seen to move yet). Once a frame's mask holds the mover, it is carried
-back one frame at a time (``carry.carry_mask`` through the estimated relative pose, each earlier
-frame's depth-continuous segments taken whole where mostly covered, ``refine.grow_carried``) for as
-long as that adds pixels, over a window of recent frames. The caller takes the added pixels out of
-the keyframes among them and the Gaussians mapped from there out of the map.
+always is: nothing can be seen to move yet). Once a frame's mask holds the mover, confirmed over
+``separation.confirm_frames`` frames (a false detection of one frame is not spread over others),
+it is carried back one frame at a time (``carry.carry_mask`` through the estimated relative pose,
+each earlier frame's depth-continuous segments taken whole where mostly covered,
+``refine.grow_carried``) for as long as it reaches a segment, over a window of recent frames; the
+frames it reaches that already hold it are walked through. The caller takes the added pixels out
+of the keyframes among them and the Gaussians mapped from there out of the map.
 """
 
 from dataclasses import dataclass
@@ -36,25 +38,26 @@ class RecentFrame:
     dynamic: Tensor
 
 
-def revise_backwards(recent: list[RecentFrame], cfg: SeparationConfig) -> list[tuple[RecentFrame, Tensor]]:
-    """Carry the last frame's mask back through the earlier frames of ``recent`` (oldest first),
-    updating their ``dynamic`` masks in place.
+def revise_backwards(recent: list[RecentFrame], confirmed: Tensor,
+                     cfg: SeparationConfig) -> list[tuple[RecentFrame, Tensor]]:
+    """Carry ``confirmed`` [H, W] bool, the confirmed part of the last frame's mask, back through
+    the earlier frames of ``recent`` (oldest first), updating their ``dynamic`` masks in place.
 
     Returns:
         (frame, added [H, W] bool pixels) for each earlier frame whose mask grew, newest first; the
-        walk stops at the first frame that gains nothing.
+        walk stops at the first frame where the carried mask covers no segment.
     """
     revised = []
-    later = recent[-1]
+    carried_from, T_lw = confirmed, recent[-1].T_cw
     for earlier in reversed(recent[:-1]):
         k = earlier.obs.intrinsics
-        T_le = later.T_cw @ se3_inverse(earlier.T_cw)
-        carried = carry_mask(earlier.obs.depth, later.dynamic, T_le, k)
+        carried = carry_mask(earlier.obs.depth, carried_from, T_lw @ se3_inverse(earlier.T_cw), k)
         grown = grow_carried(carried, earlier.obs.depth, cfg.depth_step, cfg.carry_share)
-        added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.dynamic
-        if not bool(added.any()):
+        if not bool(grown.any()):
             break
-        earlier.dynamic = earlier.dynamic | added
-        revised.append((earlier, added))
-        later = earlier
+        added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.dynamic
+        if bool(added.any()):
+            earlier.dynamic = earlier.dynamic | added
+            revised.append((earlier, added))
+        carried_from, T_lw = grown, earlier.T_cw
     return revised

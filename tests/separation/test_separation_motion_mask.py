@@ -46,8 +46,9 @@ def test_masks_match_ground_truth_with_a_perfect_map(paired, device):
 
 
 def fresh(dynamic: torch.Tensor) -> MotionMask:
-    """A held mask whose every pixel had evidence of its own in its frame."""
-    return MotionMask(dynamic, True, 0, bool(dynamic.any()), torch.where(dynamic, 0, UNMASKED).to(torch.uint8))
+    """A held mask whose every pixel had evidence of its own in its frame, and only there."""
+    return MotionMask(dynamic, True, 0, bool(dynamic.any()), torch.where(dynamic, 0, UNMASKED).to(torch.uint8),
+                      dynamic.to(torch.uint8))
 
 
 def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
@@ -76,6 +77,7 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     result = motion_mask(*args, fresh(held))
     assert not result.detected and result.prompts == 1
     assert torch.equal(result.dynamic, box)
+    assert torch.equal(result.seen, (box.to(torch.uint8) + (box & held).to(torch.uint8)))  # 2 where seen before
     elsewhere = torch.zeros_like(box)
     elsewhere[30:40, 40:50] = True
     result = motion_mask(*args, fresh(elsewhere))
@@ -86,8 +88,9 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
 
 def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
     """The box of the test above is entirely in the map (no coarse region, no candidate) and the
-    detector is quiet: only carrying keeps it. A held box of age 0 is kept, with age 1, and one of
-    age hold_frames - 1 too, with age hold_frames; one of age hold_frames is dropped."""
+    detector is quiet: only carrying keeps it. A held box of age 0, seen in confirm_frames frames,
+    is kept, with age 1 and the same count, and one of age hold_frames - 1 too, with age
+    hold_frames; one of age hold_frames is dropped, and so is one seen in fewer frames."""
     from d2gslam_warp.data.frame import Intrinsics
 
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
@@ -100,12 +103,16 @@ def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
     args = (obs, previous, torch.eye(4), lambda: render, cfg, GeometricSegmenter(cfg))
     box = torch.zeros(48, 64, dtype=torch.bool)
     box[10:25, 10:30] = True
-    for age, kept in ((0, True), (cfg.hold_frames - 1, True), (cfg.hold_frames, False)):
-        held = MotionMask(box, True, 0, True, torch.where(box, age, UNMASKED).to(torch.uint8))
+    confirmed = cfg.confirm_frames
+    for age, seen, kept in ((0, confirmed, True), (cfg.hold_frames - 1, confirmed, True),
+                            (cfg.hold_frames, confirmed, False), (0, confirmed - 1, False)):
+        held = MotionMask(box, True, 0, True, torch.where(box, age, UNMASKED).to(torch.uint8),
+                          torch.where(box, seen, 0).to(torch.uint8))
         result = motion_mask(*args, held)
         assert not result.detected
         if kept:
             assert torch.equal(result.dynamic, box)
             assert torch.equal(result.age, torch.where(box, age + 1, UNMASKED).to(torch.uint8))
+            assert torch.equal(result.seen, held.seen)
         else:
             assert not result.masked
