@@ -1,8 +1,8 @@
 """Benchmark of the motion separation (paper Sec. 3.B): time per stage and mask quality per frame.
 
 Scene: the synthetic dynamic sequence (seed 1) and its twin without movers. The static map is
-seeded from four frames of the twin (one Gaussian per 4 pixels at 640x480, scaled with the image
-area) at their true poses, so the benchmark times real renders of a real map without running
+seeded from four frames of the twin (the first, the last and two between; one Gaussian per 4
+pixels at 640x480, scaled with the image area) at their true poses, so the benchmark times real renders of a real map without running
 SLAM. Every frame from the third on is separated against the frame before it at the true relative
 pose, with the detector's hold and the carried mask as in the pipeline. Stages, as ``motion_mask`` charges
 them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected components and area test),
@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from d2gslam_warp.cli import parse_size
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.data.tum import open_tum_sequence
@@ -46,7 +47,7 @@ from d2gslam_warp.timing import StageClock
 
 STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner", "carry")
 WARMUP = 3
-SEED_FRAMES = (0, 20, 40, 59)
+MIN_FRAMES = 8
 TARGET_MS = 10.0
 """Issue target: detector + mask generation per 640x480 frame on an H100, default refiner."""
 
@@ -57,7 +58,8 @@ def seeded_map(static_seq, device: str) -> StaticMap:
     gt = static_seq.gt_poses()
     static = StaticMap(device)
     generator = torch.Generator().manual_seed(0)
-    for i in SEED_FRAMES:
+    count = len(static_seq)
+    for i in sorted({0, count // 3, 2 * count // 3, count - 1}):
         obs = Observation.from_frame(static_seq[i], k, device)
         T_wc = torch.tensor(gt[i], dtype=torch.float32, device=device)
         add_pixels(static, obs, T_wc, obs.depth > 0, area_at_resolution(4, k.width, k.height), 0.9, generator)
@@ -73,7 +75,9 @@ def separation_config(args) -> SeparationConfig:
 
 
 def bench(args) -> dict:
-    width, height = (int(v) for v in args.size.lower().split("x"))
+    width, height = parse_size(args.size)
+    if args.frames < MIN_FRAMES:
+        raise InputError(f"--frames: at least {MIN_FRAMES} (the first {WARMUP} are warm-up), got {args.frames}")
     work = Path(tempfile.mkdtemp(prefix="bench_separation_"))
     movers_dir = generate_synthetic(work / "movers", width, height, args.frames, seed=1, progress=False)
     static_dir = generate_synthetic(work / "static", width, height, args.frames, seed=1, progress=False,

@@ -1,0 +1,37 @@
+"""The separation benchmark: bad arguments are one-line errors; a tiny run writes its table's JSON."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+APP = Path(__file__).resolve().parents[2] / "apps" / "bench_separation.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_separation", APP)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("argv, key", [(["--frames", "5"], "--frames"), (["--size", "64by48"], "--size")])
+def test_bad_arguments_exit_2_naming_the_flag(bench, tmp_path, capsys, argv, key):
+    out = tmp_path / "b.json"
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "12", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0]
+    assert not out.exists()
+
+
+def test_a_short_run_times_every_stage_and_scores_the_masks(bench, tmp_path):
+    out = tmp_path / "b.json"
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "12", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["frames_timed"] == 12 - 2 - bench.WARMUP
+    assert result["frames_masked"] > 0 and result["frames_scored"] > 0
+    assert 0.0 <= result["mask_iou"] <= 1.0
+    for stage in ("r_g", "detector_ccl", "r_p", "prompts", "refiner"):
+        assert result["stages_ms"][stage]["median"] >= 0.0
