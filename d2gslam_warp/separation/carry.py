@@ -7,23 +7,43 @@ depth-continuous segment mostly covered by it stays masked (``motion_mask``), fo
 number of frames without fresh evidence (the carried pixels' age).
 """
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor
 
 from d2gslam_warp.data.frame import Intrinsics
 
 
-def carry_values(depth: Tensor, values_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics, fill) -> Tensor:
-    """[H, W] the other frame's ``values_prev`` [H, W] (any dtype) at the pixel where each current
-    pixel's back-projection lands in the other camera (nearest pixel; backward lookup, so every
-    current pixel gets an answer and the carried image has no splatting holes), ``fill`` where
-    the pixel has no depth or lands behind that camera or off its image.
+@dataclass
+class Lookup:
+    """Where each current pixel's back-projection lands in the other camera (nearest pixel).
+
+    Attributes:
+        v: [H, W] long row in the other image (clamped into it).
+        u: [H, W] long column in the other image (clamped into it).
+        inside: [H, W] bool pixels with depth that land ahead of that camera and on its image.
+    """
+
+    v: Tensor
+    u: Tensor
+    inside: Tensor
+
+    def values(self, values_prev: Tensor, fill) -> Tensor:
+        """[H, W] ``values_prev`` [H, W] (any dtype) at the landing pixels, ``fill`` off them."""
+        looked_up = values_prev[self.v, self.u]
+        return torch.where(self.inside, looked_up, torch.full_like(looked_up, fill))
+
+
+def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
+    """Back-project every current pixel with its depth, move it into the other camera and round
+    its projection (backward lookup, so every current pixel gets an answer and a carried image has
+    no splatting holes).
 
     Args:
         depth: [H, W] float32 current depth, metres, 0 = none.
-        values_prev: [H, W] the other frame's image (the previous frame's, or a later frame's when
-            masks are revised backwards).
-        T_pc: [4, 4] relative pose, current camera -> the other frame's camera.
+        T_pc: [4, 4] relative pose, current camera -> the other frame's camera (the previous
+            frame's, or a later frame's when masks are revised backwards).
         intrinsics: the camera of both frames.
     """
     k = intrinsics
@@ -39,11 +59,11 @@ def carry_values(depth: Tensor, values_prev: Tensor, T_pc: Tensor, intrinsics: I
     up = torch.round(k.fx * x_p[..., 0] / z_safe + k.cx).long()
     vp = torch.round(k.fy * x_p[..., 1] / z_safe + k.cy).long()
     inside = ahead & (up >= 0) & (up < width) & (vp >= 0) & (vp < height)
-    looked_up = values_prev[vp.clamp(0, height - 1), up.clamp(0, width - 1)]
-    return torch.where(inside, looked_up, torch.full_like(looked_up, fill))
+    return Lookup(vp.clamp(0, height - 1), up.clamp(0, width - 1), inside)
 
 
 def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Tensor:
     """[H, W] bool current pixels that land on a pixel of the other frame's ``mask_prev`` [H, W]
-    bool (``carry_values``)."""
-    return carry_values(depth, mask_prev, T_pc, intrinsics, False)
+    bool (``lookup``): False where the pixel has no depth or lands behind that camera or off its
+    image."""
+    return lookup(depth, T_pc, intrinsics).values(mask_prev, False)

@@ -11,7 +11,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.boxes import Boxes
-from d2gslam_warp.separation.carry import carry_values
+from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.prompts import boxes_touching, point_prompts
@@ -84,9 +84,9 @@ def carried_on(obs: Observation, held: MotionMask, T_pc: Tensor, cfg: Separation
     """Carry ``held`` into ``obs`` (``carry.py``): the depth segments at least ``carry_share``
     covered by live held pixels (younger than ``hold_frames``, seen in ``confirm_frames`` frames),
     dilated by ``radius``, less ``fresh`` [H, W] bool, stay masked."""
-    k = obs.intrinsics
-    carried_age = carry_values(obs.depth, held.age, T_pc, k, UNMASKED)
-    seen_before = carry_values(obs.depth, held.seen, T_pc, k, 0)
+    landing = lookup(obs.depth, T_pc, obs.intrinsics)
+    carried_age = landing.values(held.age, UNMASKED)
+    seen_before = landing.values(held.seen, 0)
     live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames)
     segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
     labels = segments.labels.long()

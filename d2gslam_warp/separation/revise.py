@@ -52,6 +52,8 @@ def revise_backwards(recent: list[RecentFrame], confirmed: Tensor,
     for earlier in reversed(recent[:-1]):
         k = earlier.obs.intrinsics
         carried = carry_mask(earlier.obs.depth, carried_from, T_lw @ se3_inverse(earlier.T_cw), k)
+        if not bool(carried.any()):
+            break
         grown = grow_carried(carried, earlier.obs.depth, cfg.depth_step, cfg.carry_share)
         if not bool(grown.any()):
             break
