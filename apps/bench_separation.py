@@ -5,11 +5,11 @@ seeded from four frames of the twin (the first, the last and two between; one Ga
 pixels at 640x480, scaled with the image area) at their true poses, so the benchmark times real
 renders of a real map without running SLAM. Every frame from the third on is separated against
 the frame before it at the true relative pose, with the detector's hold and the carried mask as in
-the pipeline. Stages, as ``motion_mask`` charges them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected components and area test),
-``r_p`` (static-map render + prediction residual + tau_d), ``prompts`` (coarse components, box
-detector when the segmenter has one, filtering), ``refiner`` (segmenter + union + dilation),
-``carry`` (the held mask carried into the frame).
-The first three frames are warm-up (kernel loading) and are not timed.
+the pipeline. Stages, as ``motion_mask`` charges them: ``r_g`` (geometry residual),
+``detector_ccl`` (its connected components and area test), ``r_p`` (static-map render +
+prediction residual + tau_d), ``prompts`` (coarse components, box detector when the segmenter has
+one, filtering), ``refiner`` (segmenter + union + dilation), ``carry`` (the held mask carried into
+the frame). The first three frames are warm-up (kernel loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and
 writes JSON with every frame's times and IoU/precision/recall against the generator's masks.
