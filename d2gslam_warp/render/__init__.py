@@ -9,7 +9,7 @@ import torch
 from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, RasterSettings, StaticActivation
 from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background
 
-__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render"]
+__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render", "slice_dynamic"]
 
 
 def check_tensor(name: str, t: torch.Tensor, shape: tuple, device: torch.device) -> None:
@@ -30,6 +30,28 @@ def check_gaussians(prefix: str, g, fields: dict, device: torch.device) -> None:
     n = g.means.shape[0] if isinstance(g.means, torch.Tensor) else -1
     for field, tail in fields.items():
         check_tensor(f"{prefix}.{field}", getattr(g, field), (n, *tail), device)
+
+
+STATIC_SHAPES = {"means": (3,), "log_scales": (3,), "quats": (4,), "opacity_logits": (), "colors": (3,)}
+"""Trailing shape of each StaticGaussians field, in field order."""
+DYNAMIC_SHAPES = {"means": (4,), "log_scales": (4,), "rotors_left": (4,), "rotors_right": (4,),
+                  "opacity_logits": (), "colors": (3,)}
+"""Trailing shape of each DynamicGaussians field, in field order."""
+
+
+def slice_dynamic(dynamic: DynamicGaussians, time: float,
+                  device: torch.device | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The 3D Gaussians that 4D Gaussians are at ``time`` (seconds), differentiable.
+
+    Returns:
+        means [M, 3] world metres, covariances [M, 3, 3] metres^2, opacities [M] (peak opacity
+        times the temporal weight), as specified in :mod:`d2gslam_warp.render.types`.
+    """
+    device = dynamic.means.device if device is None else device
+    check_gaussians("dynamic", dynamic, DYNAMIC_SHAPES, device)
+    return DynamicSlice.apply(dynamic.means.contiguous(), dynamic.log_scales.contiguous(),
+                              dynamic.rotors_left.contiguous(), dynamic.rotors_right.contiguous(),
+                              dynamic.opacity_logits.contiguous(), float(time))
 
 
 def render(camera: Camera, static: StaticGaussians | None = None, dynamic: DynamicGaussians | None = None,
@@ -59,17 +81,12 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
         raise ValueError("camera: width, height, fx, fy and near must be positive")
     parts = []
     if static is not None:
-        check_gaussians("static", static, {"means": (3,), "log_scales": (3,), "quats": (4,),
-                                           "opacity_logits": (), "colors": (3,)}, device)
+        check_gaussians("static", static, STATIC_SHAPES, device)
         covs, opacities = StaticActivation.apply(static.log_scales.contiguous(), static.quats.contiguous(),
                                                  static.opacity_logits.contiguous())
         parts.append((static.means.contiguous(), covs, opacities, static.colors.contiguous()))
     if dynamic is not None:
-        check_gaussians("dynamic", dynamic, {"means": (4,), "log_scales": (4,), "rotors_left": (4,),
-                                             "rotors_right": (4,), "opacity_logits": (), "colors": (3,)}, device)
-        means, covs, opacities = DynamicSlice.apply(
-            dynamic.means.contiguous(), dynamic.log_scales.contiguous(), dynamic.rotors_left.contiguous(),
-            dynamic.rotors_right.contiguous(), dynamic.opacity_logits.contiguous(), float(time))
+        means, covs, opacities = slice_dynamic(dynamic, time, device)
         parts.append((means, covs, opacities, dynamic.colors.contiguous()))
     if not parts:
         empty = torch.zeros((0, 3), dtype=torch.float32, device=device)

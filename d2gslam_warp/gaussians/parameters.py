@@ -1,0 +1,48 @@
+"""A set of Gaussians held as leaf parameter tensors, one per field, that grows and shrinks."""
+
+import torch
+from torch import Tensor
+
+
+class GaussianParameters:
+    """Leaf tensors (requires_grad) named by ``SHAPES``, all with the same first dimension.
+
+    Adding or removing Gaussians replaces the tensors, so an optimiser must be created after the
+    set changes. Subclasses name the fields and their trailing shapes in ``SHAPES``.
+    """
+
+    SHAPES: dict[str, tuple[int, ...]] = {}
+
+    def __init__(self, device: torch.device | str):
+        self.device = torch.device(device)
+        for field, tail in self.SHAPES.items():
+            setattr(self, field, torch.zeros((0, *tail), dtype=torch.float32, device=self.device))
+
+    def __len__(self) -> int:
+        return getattr(self, next(iter(self.SHAPES))).shape[0]
+
+    def parameters(self) -> dict[str, Tensor]:
+        """Leaf parameter tensors by field name, for building an optimiser."""
+        return {f: getattr(self, f) for f in self.SHAPES}
+
+    def append(self, new: dict[str, Tensor]) -> None:
+        """Append Gaussians given as one tensor per field ([M, *shape], any float dtype)."""
+        for field, tail in self.SHAPES.items():
+            t = new[field].to(dtype=torch.float32, device=self.device)
+            if t.shape[1:] != tail:
+                raise ValueError(f"{field}: expected [M, {', '.join(map(str, tail))}], got {tuple(t.shape)}")
+            joined = torch.cat([getattr(self, field).detach(), t])
+            setattr(self, field, joined.contiguous().requires_grad_(True))
+
+    def keep(self, mask: Tensor) -> int:
+        """Keep only the Gaussians where ``mask`` [N] bool is True; returns how many were removed."""
+        removed = int((~mask).sum())
+        for field in self.SHAPES:
+            setattr(self, field, getattr(self, field).detach()[mask].contiguous().requires_grad_(True))
+        return removed
+
+    def take(self, mask: Tensor) -> dict[str, Tensor]:
+        """Remove the Gaussians where ``mask`` [N] bool is True and return their (detached) fields."""
+        taken = {field: getattr(self, field).detach()[mask] for field in self.SHAPES}
+        self.keep(~mask)
+        return taken
