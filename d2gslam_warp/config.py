@@ -164,6 +164,41 @@ class SeparationConfig:
 
 
 @dataclass
+class DynamicConfig:
+    """Dynamic mapping (paper Sec. 3.C, 3.E): moving content as 4D Gaussians."""
+
+    enabled: bool = doc("Model the masked (moving) content with 4D Gaussians; off: it is only left out of the "
+                        "static map.", True)
+    knn_radius: float = doc("A static Gaussian whose mean lies within this distance of a moving point becomes "
+                            "dynamic, metres (about one static Gaussian's spacing at 2 m).", 0.02)
+    knn_k: int = doc("Each moving point converts at most this many of its nearest static Gaussians.", 4)
+    time_sigma: float = doc("Temporal standard deviation of a new or converted 4D Gaussian, seconds.", 0.3)
+    initial_opacity: float = doc("Peak opacity of a new 4D Gaussian.", 0.5)
+    max_gaussians: int = doc("Largest number of dynamic Gaussians: a frame adds at most the room left.", 300000)
+    replay_frames: int = doc("Dynamic replay buffer: past frames with moving content revisited by the "
+                             "retrospective optimisation.", 8)
+    iterations: int = doc("Retrospective optimisation steps of the dynamic Gaussians per frame with moving "
+                          "content.", 100)
+    retrospective: bool = doc("Sample the replay buffer's frames during those steps; off: the current frame "
+                              "only.", True)
+    lambda_color: float = doc("Weight lambda_c of the colour term L_c.", 0.9)
+    lambda_depth: float = doc("Weight of the depth L1 term L_d (the paper's L_dynamic has none; the issue asks "
+                              "for it).", 0.1)
+    lambda_spatial: float = doc("Weight lambda_sp of the spatial loss L_sp on neighbouring velocities.", 0.05)
+    lambda_motion: float = doc("Weight lambda_mc of the motion-consistency loss L_mc.", 0.1)
+    spatial_neighbours: int = doc("M: dynamic neighbours (within knn_radius) whose mean velocity L_sp compares "
+                                  "each velocity with.", 8)
+    lr_means: float = doc("Adam learning rate of the spatial means.", 8.0e-4)
+    lr_time: float = doc("Adam learning rate of the time centres.", 1.6e-4)
+    lr_scales: float = doc("Adam learning rate of the log-scales (space and time).", 5.0e-3)
+    lr_rotation: float = doc("Adam learning rate of the rotors (a velocity of v m/s takes an x-t rotor angle of "
+                             "about v radians).", 1.0e-2)
+    lr_opacity: float = doc("Adam learning rate of the opacity logits.", 0.05)
+    lr_color: float = doc("Adam learning rate of the colours.", 2.5e-3)
+    prune_opacity: float = doc("Dynamic Gaussians whose peak opacity falls below this are removed.", 0.005)
+
+
+@dataclass
 class RunConfig:
     """Where and how the run executes."""
 
@@ -182,6 +217,7 @@ class Config:
     mapping: MappingConfig = field(default_factory=MappingConfig, metadata={"help": "Static mapping."})
     separation: SeparationConfig = field(default_factory=SeparationConfig,
                                          metadata={"help": "Dynamic/static separation."})
+    dynamic: DynamicConfig = field(default_factory=DynamicConfig, metadata={"help": "Dynamic mapping."})
     run: RunConfig = field(default_factory=RunConfig, metadata={"help": "Execution."})
 
 
@@ -305,7 +341,7 @@ def apply_override(tree: dict[str, Any], assignment: str) -> None:
 
 
 def validate_optimisation(config: Config) -> None:
-    """Ranges of the tracking, mapping and separation keys."""
+    """Ranges of the tracking, mapping, separation and dynamic keys."""
     rules = [
         ("tracking", ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
         ("tracking", ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth"),
@@ -329,6 +365,13 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("segment_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
         ("separation", ("carry_share",), lambda v: v > 0, "must be positive"),
         ("separation", ("depth_step",), lambda v: v > 0, "must be positive"),
+        ("dynamic", ("knn_radius", "time_sigma"), lambda v: v > 0, "must be positive"),
+        ("dynamic", ("knn_k", "spatial_neighbours"), lambda v: 1 <= v <= 32, "must be in [1, 32]"),
+        ("dynamic", ("max_gaussians", "replay_frames"), lambda v: v >= 1, "must be >= 1"),
+        ("dynamic", ("iterations", "lambda_color", "lambda_depth", "lambda_spatial", "lambda_motion", "lr_means",
+                     "lr_time", "lr_scales", "lr_rotation", "lr_opacity", "lr_color", "prune_opacity"),
+         lambda v: v >= 0, "must be >= 0"),
+        ("dynamic", ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
     ]
     for section, keys, ok, rule in rules:
         values = getattr(config, section)

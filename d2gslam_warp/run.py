@@ -6,9 +6,12 @@ was empty):
 * ``OUT/config.yaml``: the fully resolved config.
 * ``OUT/trajectory.txt``: camera-to-world pose of every input frame, TUM format, rgb timestamps.
 * ``OUT/map/static.ply``: the static Gaussians, standard 3DGS PLY layout.
+* ``OUT/map/dynamic.npz``: the dynamic 4D Gaussians (keys in ``d2gslam_warp/io/dynamic_npz.py``).
 * ``OUT/masks/<rgb timestamp>.png``: every frame's motion mask, 8-bit, 255 = moving content.
 * ``OUT/metrics.json``: ATE/RPE when ground truth exists (with the protocol), keyframe render
-  PSNR and depth L1, motion-mask IoU/precision/recall when the data has ground-truth masks
+  PSNR and depth L1, PSNR and SSIM of every frame rendered from the final maps at its pose and
+  time (whole image, and the moving region: ground-truth masks where the data has them, else the
+  estimated ones), motion-mask IoU/precision/recall when the data has ground-truth masks
   (means over the frames with a visible mover), per-stage timings, Gaussian counts, frames processed.
 """
 
@@ -24,13 +27,17 @@ from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
+from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.io.dynamic_npz import write_dynamic_npz
 from d2gslam_warp.io.image import write_mask_atomic
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
 from d2gslam_warp.mapping.optimise import render_quality
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.progress import track
+from d2gslam_warp.render import render
 from d2gslam_warp.slam import FrameReport, StaticSlam
 
 
@@ -74,17 +81,50 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
     return result
 
 
+def frame_ms(report: FrameReport) -> float:
+    """Wall time of one frame over all stages, milliseconds."""
+    return report.separation_ms + report.tracking_ms + report.mapping_ms + report.dynamic_ms
+
+
+def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.ndarray, masks: list,
+                           progress: bool) -> dict:
+    """Mean PSNR/SSIM of every frame rendered from the final static and dynamic maps at its pose
+    and time (``eval/reconstruction.py``); the moving region is the ground-truth mask where the data
+    has one, else the frame's estimated mask."""
+    static = slam.map.gaussians()
+    dynamic = slam.dynamic.map.gaussians() if slam.dynamic is not None and len(slam.dynamic.map) else None
+    device = slam.device
+    scores, truth_regions = [], 0
+    for i, frame in enumerate(track(sequence, len(sequence), "rendering frames", enabled=progress)):
+        obs = Observation.from_frame(frame, sequence.intrinsics, device)
+        T_cw = se3_inverse(torch.as_tensor(poses_wc[i], dtype=torch.float32, device=device))
+        with torch.no_grad():
+            out = render(obs.camera(T_cw), static, dynamic, slam.time_of(obs))
+        if frame.motion_mask_gt is not None:
+            region, truth_regions = torch.from_numpy(frame.motion_mask_gt).to(device), truth_regions + 1
+        else:
+            region = torch.from_numpy(masks[i]).to(device)
+        scores.append(frame_scores(out.color, obs.rgb, region))
+    result = mean_scores(scores)
+    result["render_region"] = "ground-truth masks" if truth_regions == len(sequence) else "estimated masks"
+    return result
+
+
 def timing_summary(reports: list[FrameReport]) -> dict:
     """Per-stage wall times in milliseconds (mean and median over frames after the first; for each
     separation stage, over the frames it ran in)."""
     later = reports[1:] or reports
     out = {}
-    for stage in ("separation_ms", "tracking_ms", "mapping_ms"):
+    for stage in ("separation_ms", "tracking_ms", "mapping_ms", "dynamic_ms"):
         values = [getattr(r, stage) for r in later]
         out[stage] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
-    totals = [r.separation_ms + r.tracking_ms + r.mapping_ms for r in later]
+    dynamic = [r.dynamic_ms for r in later if r.dynamic_update is not None]
+    out["dynamic_ms_per_dynamic_frame"] = {"mean": statistics.fmean(dynamic) if dynamic else 0.0,
+                                           "median": statistics.median(dynamic) if dynamic else 0.0,
+                                           "frames": len(dynamic)}
+    totals = [frame_ms(r) for r in later]
     out["frame_ms"] = {"mean": statistics.fmean(totals), "median": statistics.median(totals)}
-    out["first_frame_ms"] = reports[0].separation_ms + reports[0].tracking_ms + reports[0].mapping_ms
+    out["first_frame_ms"] = frame_ms(reports[0])
     stages: dict[str, list[float]] = {}
     for r in later:
         for name, ms in r.separation_stages.items():
@@ -122,6 +162,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
     failures = [i for i, r in enumerate(reports) if r.tracking_failed]
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
+               "dynamic_gaussians": reports[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
@@ -130,6 +171,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     metrics.update({f"{key}_online": value for key, value in mean_mask_scores(online).items() if key != "mask_frames"})
     metrics.update(trajectory_metrics(sequence, poses_wc))
     metrics.update(keyframe_render_quality(slam))
+    metrics.update(reconstruction_quality(slam, sequence, poses_wc, masks, config.run.progress))
     metrics["timings"] = timing_summary(reports)
     (out / "map").mkdir(parents=True, exist_ok=True)
     (out / "masks").mkdir()
@@ -139,5 +181,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
     m = slam.map
     write_gaussians_ply(out / "map" / "static.ply", m.means, m.log_scales, m.quats, m.opacity_logits, m.colors)
+    if slam.dynamic is not None:
+        write_dynamic_npz(out / "map" / "dynamic.npz", slam.dynamic.map.gaussians(), slam.first_timestamp)
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
     return metrics

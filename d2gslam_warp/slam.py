@@ -8,7 +8,9 @@ next frame and written; a mispredicted pose makes whole surfaces look as if they
 confirmed part carried back over the recent frames that missed the mover
 (``separation/revise.py``), and, when it is a keyframe, map expansion where the map does not
 explain the frame's static pixels, removal of the surfaces of earlier keyframes that it sees
-through (from their static pixels and from the map), keyframe optimisation and pruning.
+through (from their static pixels and from the map), keyframe optimisation and pruning. A frame
+whose mask holds anything then updates the dynamic map of 4D Gaussians
+(``mapping/dynamic_mapping.py``) at its time, seconds since frame 0.
 """
 
 import math
@@ -23,6 +25,7 @@ from d2gslam_warp.config import Config
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.motion import predict_next_pose
 from d2gslam_warp.geometry.se3 import se3_inverse, se3_orthonormalize
+from d2gslam_warp.mapping.dynamic_mapping import DynamicMapping, DynamicUpdate
 from d2gslam_warp.mapping.expansion import add_pixels, unobserved_pixels
 from d2gslam_warp.mapping.keyframes import is_keyframe
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
@@ -47,14 +50,18 @@ class FrameReport:
         T_wc: [4, 4] float32 estimated camera-to-world pose (detached, on the compute device).
         keyframe: whether the frame became a keyframe.
         dynamic: [H, W] bool motion mask of the frame (on the compute device).
-        separation_ms, tracking_ms, mapping_ms: wall time of the three stages, milliseconds
-            (separation counts both of its passes, at the predicted and at the tracked pose).
+        separation_ms, tracking_ms, mapping_ms, dynamic_ms: wall time of the four stages,
+            milliseconds (separation counts both of its passes, at the predicted and at the tracked
+            pose; dynamic is the dynamic mapping, 0 on frames without moving content).
         separation_stages: milliseconds of each separation stage that ran (``motion_mask``'s clock).
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
         tracking_failed: no pixel of the frame could be compared with the map (or the loss was not
             finite); the pose is then held at the previous frame's and the frame is not mapped.
-        gaussians: map size after the frame.
+        gaussians: static map size after the frame.
+        dynamic_gaussians: dynamic map size after the frame.
+        dynamic_update: what the frame did to the dynamic map (None: nothing moved or dynamic
+            mapping is off).
         revised: the masks of earlier frames this frame revised (``separation/revise.py``), by
             frame index, [H, W] bool each; they replace those frames' masks of record.
     """
@@ -65,11 +72,14 @@ class FrameReport:
     separation_ms: float
     tracking_ms: float
     mapping_ms: float
+    dynamic_ms: float
     separation_stages: dict[str, float]
     tracking_iterations: int
     tracking_loss: float
     tracking_failed: bool
     gaussians: int
+    dynamic_gaussians: int
+    dynamic_update: DynamicUpdate | None
     revised: dict[int, Tensor]
 
 
@@ -88,12 +98,16 @@ class StaticSlam:
         self.recent: deque[RecentFrame] = deque(maxlen=config.separation.hold_frames + 1)
         self.generator = torch.Generator().manual_seed(config.run.seed)
         self.segmenter = make_segmenter(config.separation, self.device) if config.separation.enabled else None
+        self.dynamic = (DynamicMapping(config.dynamic, config.mapping, self.device, config.run.seed)
+                        if config.dynamic.enabled and config.separation.enabled else None)
+        self.first_timestamp = 0.0
 
     def process(self, obs: Observation) -> FrameReport:
         """Track and map one frame; returns its pose and statistics."""
         m = self.config.mapping
         t0 = time.perf_counter()
         if not self.poses_wc:
+            self.first_timestamp = obs.timestamp
             T_cw = torch.eye(4, device=self.device)
             mask, iterations, loss, failed, stages, revised = no_motion(obs), 0, float("nan"), False, {}, {}
             self.recent.append(RecentFrame(obs, T_cw, mask.dynamic))
@@ -139,11 +153,21 @@ class StaticSlam:
             self.frames_since_keyframe += 1
         synchronize(self.device)
         t2 = time.perf_counter()
+        update = None
+        if self.dynamic is not None and mask.masked and not failed:
+            update = self.dynamic.update(self.map, obs, T_cw, mask.dynamic, self.time_of(obs))
+        synchronize(self.device)
+        t3 = time.perf_counter()
         T_wc = se3_orthonormalize(se3_inverse(T_cw))
         self.poses_wc.append(T_wc)
         self.previous = obs
         return FrameReport(T_wc, keyframe, mask.dynamic, separation_s * 1e3, tracking_s * 1e3, (t2 - t1) * 1e3,
-                           stages, iterations, loss, failed, len(self.map), revised)
+                           (t3 - t2) * 1e3, stages, iterations, loss, failed, len(self.map),
+                           len(self.dynamic.map) if self.dynamic is not None else 0, update, revised)
+
+    def time_of(self, obs: Observation) -> float:
+        """The frame's time for the dynamic map: seconds since the first frame processed."""
+        return obs.timestamp - self.first_timestamp
 
     def separate(self, obs: Observation, T_cw: Tensor, clock: StageClock | None = None) -> MotionMask:
         """The frame's motion mask with the camera at ``T_cw`` [4, 4] world-to-camera (none when

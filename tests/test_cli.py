@@ -60,7 +60,7 @@ def run_cmd(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     return d2gslam("run", "--config", CONFIG, "--data", data, "--out", out, *extra)
 
 
-FAST = ("--set", "tracking.iterations=3", "--set", "mapping.iterations=3")
+FAST = ("--set", "tracking.iterations=3", "--set", "mapping.iterations=3", "--set", "dynamic.iterations=3")
 """Few optimisation steps: these tests check the command's plumbing, not the SLAM's accuracy."""
 
 

@@ -8,6 +8,7 @@ import pytest
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.io.dynamic_npz import read_dynamic_npz
 from d2gslam_warp.io.ply import read_gaussians_ply
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 from d2gslam_warp.run import run
@@ -73,7 +74,7 @@ def test_separation_writes_the_masks_it_used(mover_synthetic, tmp_path):
     """Separation on, a sequence with movers: one mask per frame, as many non-empty ones as the
     metrics count, and mask scores over the frames whose ground truth shows a mover."""
     config = load_config(None, ["tracking.iterations=5", "mapping.iterations=5", "run.progress=false",
-                                "data.max_frames=8", "separation.enabled=true"])
+                                "data.max_frames=8", "separation.enabled=true", "dynamic.iterations=5"])
     metrics = run(config, mover_synthetic, tmp_path / "out")
     masks = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted((tmp_path / "out" / "masks").iterdir())]
     assert len(masks) == 8
@@ -81,3 +82,7 @@ def test_separation_writes_the_masks_it_used(mover_synthetic, tmp_path):
     assert sum(bool(m.any()) for m in masks) == metrics["frames_with_motion"]
     assert metrics["mask_frames"] > 0
     assert 0.0 <= metrics["mask_iou"] <= 1.0
+    dynamic, _ = read_dynamic_npz(tmp_path / "out" / "map" / "dynamic.npz")
+    assert len(dynamic) == metrics["dynamic_gaussians"] > 0
+    assert metrics["render_region"] == "ground-truth masks" and metrics["render_dynamic_frames"] > 0
+    assert 10.0 < metrics["render_dynamic_psnr_db"] < 60.0 and 10.0 < metrics["render_psnr_db"] < 60.0

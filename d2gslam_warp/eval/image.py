@@ -100,6 +100,20 @@ def ssim(a: Tensor, b: Tensor, window: int = 11, sigma: float = 1.5, data_range:
     return ssim_map(a, b, window, sigma, data_range).mean()
 
 
+def ssim_masked(a: Tensor, b: Tensor, mask: Tensor, window: int = 11, sigma: float = 1.5,
+                data_range: float = 1.0) -> Tensor:
+    """Mean SSIM over the pixels of ``mask`` [H, W] bool whose whole window lies in the image
+    (the local SSIM of :func:`ssim_map` at those centres, all channels); a, b: [H, W, C].
+
+    Returns:
+        Scalar tensor; NaN when no selected pixel is a window centre.
+    """
+    local = ssim_map(a, b, window, sigma, data_range)[0]
+    r = window // 2
+    centres = mask[r:mask.shape[0] - r, r:mask.shape[1] - r]
+    return local[:, centres].mean()
+
+
 def psnr(a: Tensor, b: Tensor, data_range: float = 1.0, mask: Tensor | None = None) -> Tensor:
     """Peak signal-to-noise ratio ``10 log10(data_range^2 / MSE)``.
 

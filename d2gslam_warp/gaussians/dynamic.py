@@ -28,16 +28,22 @@ def conjugate(q: Tensor) -> Tensor:
 class DynamicMap(GaussianParameters):
     """Dynamic 4D Gaussians held as leaf tensors (requires_grad) on one device.
 
-    Parameters follow :class:`d2gslam_warp.render.types.DynamicGaussians`: means [M,4] (x, y, z
-    world metres, t seconds), log_scales [M,4] log std-devs over (x, y, z, t), rotors_left and
-    rotors_right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3] RGB in [0, 1].
+    Parameters follow :class:`d2gslam_warp.render.types.DynamicGaussians`, with the 4D mean held
+    as two tensors so that space and time get their own learning rates: positions [M,3] world
+    metres and times [M] seconds; log_scales [M,4] log std-devs over (x, y, z, t), rotors_left
+    and rotors_right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3] RGB in [0, 1].
     """
 
-    SHAPES = DYNAMIC_SHAPES
+    SHAPES = {"positions": (3,), "times": (), **{k: v for k, v in DYNAMIC_SHAPES.items() if k != "means"}}
+
+    @property
+    def means(self) -> Tensor:
+        """[M, 4] (x, y, z, t) means, differentiable with respect to positions and times."""
+        return torch.cat([self.positions, self.times[:, None]], dim=1)
 
     def gaussians(self) -> DynamicGaussians:
-        """The current parameters as the renderer's input (shares the tensors)."""
-        return DynamicGaussians(*(getattr(self, f) for f in self.SHAPES))
+        """The current parameters as the renderer's input."""
+        return DynamicGaussians(self.means, *(getattr(self, f) for f in DYNAMIC_SHAPES if f != "means"))
 
     def add(self, means: Tensor, time: float, sigmas: Tensor, time_sigma: float, colors: Tensor,
             opacity: float) -> None:
@@ -55,7 +61,8 @@ class DynamicMap(GaussianParameters):
         f32 = dict(dtype=torch.float32, device=self.device)
         log_sigmas = torch.log(sigmas.to(**f32))[:, None].expand(m, 3)
         self.append({
-            "means": torch.cat([means.to(**f32), torch.full((m, 1), float(time), **f32)], dim=1),
+            "positions": means,
+            "times": torch.full((m,), float(time), **f32),
             "log_scales": torch.cat([log_sigmas, torch.full((m, 1), math.log(time_sigma), **f32)], 1),
             "rotors_left": torch.tensor(IDENTITY, **f32).expand(m, 4),
             "rotors_right": torch.tensor(IDENTITY, **f32).expand(m, 4),
@@ -73,7 +80,8 @@ class DynamicMap(GaussianParameters):
         f32 = dict(dtype=torch.float32, device=self.device)
         q = torch.nn.functional.normalize(static["quats"].to(**f32), dim=1)
         self.append({
-            "means": torch.cat([static["means"].to(**f32), torch.full((m, 1), float(time), **f32)], dim=1),
+            "positions": static["means"],
+            "times": torch.full((m,), float(time), **f32),
             "log_scales": torch.cat([static["log_scales"].to(**f32),
                                      torch.full((m, 1), math.log(time_sigma), **f32)], dim=1),
             "rotors_left": q,
@@ -88,7 +96,7 @@ class DynamicMap(GaussianParameters):
         The sliced mean ``mu_xyz + (t - mu_t) b / c`` is linear in t, so the velocity is the
         difference of the slices one second apart (the slicing kernel and its adjoint)."""
         g = self.gaussians()
-        t0 = float(self.means[:, 3].detach().mean()) if len(self) else 0.0
+        t0 = float(self.times.detach().mean()) if len(self) else 0.0
         return slice_dynamic(g, t0 + 1.0)[0] - slice_dynamic(g, t0)[0]
 
     def prune(self, min_opacity: float) -> int:

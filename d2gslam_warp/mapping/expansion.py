@@ -31,7 +31,6 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
     Returns:
         The number of Gaussians added.
     """
-    k = obs.intrinsics
     valid = candidates & (obs.depth > 0)
     chosen = torch.rand(valid.shape, generator=generator).to(valid.device) < 1.0 / downsample
     v, u = torch.nonzero(valid & chosen, as_tuple=True)
@@ -40,14 +39,25 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
         v, u = v[keep], u[keep]
     if len(v) == 0:
         return 0
+    means, footprints = backproject(obs, T_wc, v, u)
+    finite = torch.isfinite(means).all(dim=1)
+    static.add(means[finite], downsample ** 0.5 * footprints[finite], obs.rgb[v, u][finite], opacity)
+    return int(finite.sum())
+
+
+def backproject(obs: Observation, T_wc: Tensor, v: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+    """World points of pixels (row ``v``, column ``u``) [P] at their depths, with the frame at
+    camera-to-world pose ``T_wc`` [4, 4].
+
+    Returns:
+        points [P, 3] world metres, and footprints [P]: the width of one pixel at that depth
+        (``z / f``), metres.
+    """
+    k = obs.intrinsics
     z = obs.depth[v, u]
     points_c = torch.stack([(u.float() - k.cx) / k.fx * z, (v.float() - k.cy) / k.fy * z, z], dim=1)
     T = T_wc.detach()
-    means = points_c @ T[:3, :3].T + T[:3, 3]
-    sigmas = downsample ** 0.5 * z / (0.5 * (k.fx + k.fy))
-    finite = torch.isfinite(means).all(dim=1)
-    static.add(means[finite], sigmas[finite], obs.rgb[v, u][finite], opacity)
-    return int(finite.sum())
+    return points_c @ T[:3, :3].T + T[:3, 3], z / (0.5 * (k.fx + k.fy))
 
 
 def unobserved_pixels(rendered: RenderOutput, obs: Observation, min_alpha: float, margin: float) -> Tensor:

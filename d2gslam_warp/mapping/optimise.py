@@ -58,28 +58,43 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
                  generator: torch.Generator) -> float:
-    """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss.
-
-    A step whose loss is not finite is skipped, so one bad render cannot poison the map.
-    """
-    params = static.parameters()
-    lrs = {"means": cfg.lr_means, "log_scales": cfg.lr_scales, "quats": cfg.lr_rotation,
-           "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color}
-    optimiser = torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()])
+    """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss
+    (NaN when the last step was skipped: its loss was not finite)."""
+    optimiser = adam(static.parameters(), {"means": cfg.lr_means, "log_scales": cfg.lr_scales,
+                                           "quats": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity,
+                                           "colors": cfg.lr_color})
     window = keyframes[-1 - cfg.window:-1]
     loss_value = float("nan")
     for step in range(cfg.iterations):
-        if window and step % 2 == 1:
-            kf = window[int(torch.randint(len(window), (1,), generator=generator))]
-        else:
-            kf = keyframes[-1]
+        past = replayed(step, len(window), generator)
+        kf = keyframes[-1] if past is None else window[past]
         loss = mapping_loss(static, kf, cfg)
-        if not torch.isfinite(loss):
-            continue
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        with torch.no_grad():
-            static.colors.clamp_(0.0, 1.0)
-        loss_value = float(loss.detach()) if step == cfg.iterations - 1 else loss_value
+        if step_if_finite(optimiser, loss, static.colors) and step == cfg.iterations - 1:
+            loss_value = float(loss.detach())
     return loss_value
+
+
+def adam(params: dict[str, Tensor], lrs: dict[str, float]) -> torch.optim.Adam:
+    """Adam over the named parameter tensors, one group (learning rate) per name in ``lrs``."""
+    return torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()])
+
+
+def replayed(step: int, past: int, generator: torch.Generator) -> int | None:
+    """Which frame a step optimises: None for the newest one (every even step, and every step when
+    there are no ``past`` frames), else the index of a random one among the ``past``."""
+    if past and step % 2 == 1:
+        return int(torch.randint(past, (1,), generator=generator))
+    return None
+
+
+def step_if_finite(optimiser: torch.optim.Optimizer, loss: Tensor, colors: Tensor) -> bool:
+    """One optimiser step on ``loss``, then ``colors`` clamped to [0, 1]; a loss that is not
+    finite is skipped (one bad render cannot poison the map). Returns whether the step ran."""
+    if not torch.isfinite(loss):
+        return False
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    with torch.no_grad():
+        colors.clamp_(0.0, 1.0)
+    return True

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from d2gslam_warp.eval.image import depth_l1, psnr, ssim, ssim_map
+from d2gslam_warp.eval.image import depth_l1, psnr, ssim, ssim_map, ssim_masked
 
 
 def _structured(h: int, w: int) -> torch.Tensor:
@@ -134,3 +134,33 @@ def test_depth_l1_mask_and_batch():
     assert depth_l1(rendered, observed, mask=mask).item() == pytest.approx(0.5)
     assert depth_l1(rendered[0], observed[0], mask=mask).item() == 0.0
     assert depth_l1(rendered, torch.zeros_like(observed)).item() == 0.0
+
+
+def _local_ssim_brute_force(a: np.ndarray, b: np.ndarray, y: int, x: int, window: int = 11, sigma: float = 1.5):
+    """SSIM of the window centred at (y, x), per channel, from the definition (numpy, float64)."""
+    r = window // 2
+    g = np.exp(-0.5 * (np.arange(window) - r) ** 2 / sigma**2)
+    w = np.outer(g, g) / np.outer(g, g).sum()
+    out = []
+    for c in range(a.shape[2]):
+        pa, pb = a[y - r:y + r + 1, x - r:x + r + 1, c], b[y - r:y + r + 1, x - r:x + r + 1, c]
+        ma, mb = (w * pa).sum(), (w * pb).sum()
+        va, vb = (w * pa * pa).sum() - ma**2, (w * pb * pb).sum() - mb**2
+        cov = (w * pa * pb).sum() - ma * mb
+        c1, c2 = 0.01**2, 0.03**2
+        out.append((2 * ma * mb + c1) * (2 * cov + c2) / ((ma**2 + mb**2 + c1) * (va + vb + c2)))
+    return out
+
+
+def test_masked_ssim_is_the_mean_local_ssim_over_the_region():
+    gen = torch.Generator().manual_seed(3)
+    a = _structured(24, 30)
+    b = (a + 0.15 * torch.randn(a.shape, generator=gen)).clamp(0, 1)
+    mask = torch.zeros(24, 30, dtype=torch.bool)
+    mask[3:17, 8:25] = True  # partly within 5 px of the border: those centres have no full window
+    ys, xs = torch.nonzero(mask[5:19, 5:25], as_tuple=True)
+    values = [v for y, x in zip(ys + 5, xs + 5)
+              for v in _local_ssim_brute_force(a.double().numpy(), b.double().numpy(), int(y), int(x))]
+    assert abs(float(ssim_masked(a, b, mask)) - np.mean(values)) < 1e-5
+    assert abs(float(ssim_masked(a, b, torch.ones(24, 30, dtype=torch.bool))) - float(ssim(a, b))) < 1e-6
+    assert torch.isnan(ssim_masked(a, b, torch.zeros(24, 30, dtype=torch.bool)))

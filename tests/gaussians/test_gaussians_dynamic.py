@@ -46,7 +46,7 @@ def test_uncoupled_gaussian_slices_to_the_3d_gaussian_times_its_temporal_weight(
     peak = torch.sigmoid(dynamic.opacity_logits.detach()).cpu().double().numpy()
     for t in (mu_t, mu_t + 0.1, mu_t - 0.4):
         means, covs, opacities = slice_dynamic(dynamic.gaussians(), t)
-        np.testing.assert_allclose(means.detach().cpu().numpy(), dynamic.means.detach().cpu().numpy()[:, :3], atol=1e-6)
+        np.testing.assert_allclose(means.detach().cpu().numpy(), dynamic.positions.detach().cpu().numpy(), atol=1e-6)
         np.testing.assert_allclose(covs.detach().cpu().numpy(), cov_ref, rtol=1e-4, atol=1e-9)
         weight = math.exp(-0.5 * (t - mu_t) ** 2 / sigma_t ** 2)
         np.testing.assert_allclose(opacities.detach().cpu().numpy(), peak * weight, rtol=1e-5)
@@ -66,7 +66,7 @@ def test_conversion_to_dynamic_leaves_the_render_at_that_time_unchanged(device):
     for a, b in ((before.color, after.color), (before.depth, after.depth), (before.alpha, after.alpha)):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
     later = render(cam, static.gaussians(), dynamic.gaussians(), time=1.6)  # 3 sigma later: faded
-    assert float((later.alpha - before.alpha).abs().max()) > 0.05
+    assert float((later.alpha - before.alpha).detach().abs().max()) > 0.05
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -74,8 +74,8 @@ def test_new_gaussians_are_still_and_isotropic(device):
     dynamic = DynamicMap(device)
     means = torch.tensor([[0.0, 0.1, 2.0], [0.3, -0.2, 1.5]], device=device)
     dynamic.add(means, 0.5, torch.tensor([0.01, 0.02], device=device), 0.2, torch.rand(2, 3, device=device), 0.7)
-    assert dynamic.means.shape == (2, 4) and torch.all(dynamic.means[:, 3] == 0.5)
-    assert dynamic.means.requires_grad and dynamic.means.is_leaf
+    assert dynamic.means.shape == (2, 4) and torch.all(dynamic.times == 0.5)
+    assert dynamic.positions.is_leaf and dynamic.times.is_leaf and dynamic.means.requires_grad
     torch.testing.assert_close(torch.exp(dynamic.log_scales[:, 3]), torch.full((2,), 0.2, device=device))
     torch.testing.assert_close(torch.sigmoid(dynamic.opacity_logits), torch.full((2,), 0.7, device=device))
     torch.testing.assert_close(dynamic.velocities(), torch.zeros(2, 3, device=device), atol=1e-6, rtol=0)

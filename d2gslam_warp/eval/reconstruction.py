@@ -1,0 +1,36 @@
+"""How well the final maps reproduce the input frames: PSNR and SSIM of every frame rendered
+(static and dynamic Gaussians at the frame's estimated pose and time) against its colour image,
+over the whole image and over the frame's moving region."""
+
+import math
+import statistics
+
+from torch import Tensor
+
+from d2gslam_warp.eval.image import psnr, ssim, ssim_masked
+
+KEYS = ("psnr_db", "ssim", "dynamic_psnr_db", "dynamic_ssim")
+
+
+def frame_scores(rendered: Tensor, rgb: Tensor, region: Tensor | None) -> dict[str, float]:
+    """Scores of one frame; ``rendered`` and ``rgb`` [H, W, 3] in [0, 1], ``region`` [H, W] bool
+    moving pixels (or None): the dynamic scores are NaN without a region."""
+    image = rendered.detach().clamp(0, 1)
+    scores = {"psnr_db": float(psnr(image, rgb)), "ssim": float(ssim(image, rgb)),
+              "dynamic_psnr_db": math.nan, "dynamic_ssim": math.nan}
+    if region is not None and bool(region.any()):
+        scores["dynamic_psnr_db"] = float(psnr(image, rgb, mask=region))
+        scores["dynamic_ssim"] = float(ssim_masked(image, rgb, region))
+    return scores
+
+
+def mean_scores(per_frame: list[dict[str, float]], prefix: str = "render_") -> dict[str, float | int | None]:
+    """Means over frames of each score (the dynamic ones over the frames that have a finite one;
+    None where no frame has one), keyed ``prefix + key``, and the number of frames with a
+    dynamic score."""
+    out: dict[str, float | int | None] = {}
+    for key in KEYS:
+        values = [s[key] for s in per_frame if math.isfinite(s[key])]
+        out[prefix + key] = statistics.fmean(values) if values else None
+    out[prefix + "dynamic_frames"] = sum(math.isfinite(s["dynamic_psnr_db"]) for s in per_frame)
+    return out

@@ -1,0 +1,126 @@
+"""Retrospective frame optimisation of the dynamic map (paper Sec. 3.C, dynamic part; Sec. 3.E).
+
+Every frame with moving content is kept in a replay buffer of the last ``dynamic.replay_frames``
+such frames. After the frame's map expansion, ``dynamic.iterations`` Adam steps optimise the
+dynamic Gaussians only (the static map is held fixed): a step takes the current frame on even
+steps and, with ``dynamic.retrospective``, a random frame of the buffer on odd steps, renders
+static and dynamic Gaussians together at that frame's pose and time, and minimises
+
+``lambda_c L_c + lambda_d L_d + lambda_sp L_sp + lambda_mc L_mc``:
+
+* ``L_c = (1 - w) L1 + w (1 - SSIM)`` of the hybrid colour over the whole image (w =
+  ``mapping.ssim_weight``), ``L_d`` the L1 of the expected depth over pixels with valid depth;
+* ``L_sp`` the mean over dynamic Gaussians of ``|v_i - mean_j v_j|`` (L2 norm), v the velocities
+  ``b / c`` and j the ``dynamic.spatial_neighbours`` nearest dynamic Gaussians within
+  ``dynamic.knn_radius`` at the current frame's time (found once per frame);
+* ``L_mc`` the motion-consistency term: the dynamic Gaussians alone, sliced at the time of the
+  buffer's next frame after the step's frame and rendered at that frame's pose, against its
+  colour on its moving pixels (L1). For the current frame the next frame is not known yet, so
+  the term applies to replayed frames only.
+"""
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from d2gslam_warp.config import DynamicConfig
+from d2gslam_warp.eval.image import ssim
+from d2gslam_warp.gaussians.dynamic import DynamicMap
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
+from d2gslam_warp.mapping.optimise import adam, replayed, step_if_finite
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import StaticGaussians, render, slice_dynamic
+
+
+@dataclass
+class DynamicFrame:
+    """A frame with moving content: observation, world-to-camera pose [4, 4], [H, W] bool motion
+    mask, and its time in seconds since the first frame."""
+
+    obs: Observation
+    T_cw: Tensor
+    moving: Tensor
+    time: float
+
+
+@dataclass
+class LossTerms:
+    """The weighted terms of one step's loss (scalars, differentiable)."""
+
+    color: Tensor
+    depth: Tensor
+    spatial: Tensor
+    motion: Tensor
+
+    def total(self) -> Tensor:
+        return self.color + self.depth + self.spatial + self.motion
+
+
+def hybrid_terms(static: StaticMap, dynamic: DynamicMap, frame: DynamicFrame, cfg: DynamicConfig,
+                 ssim_weight: float) -> tuple[Tensor, Tensor]:
+    """Weighted ``L_c`` and ``L_d`` of the hybrid render of ``frame``; the static map is detached."""
+    fixed = StaticGaussians(*(t.detach() for t in static.parameters().values()))
+    out = render(frame.obs.camera(frame.T_cw), fixed, dynamic.gaussians(), frame.time)
+    color, target = out.color, frame.obs.rgb
+    l_color = (1.0 - ssim_weight) * (color - target).abs().mean() + ssim_weight * (1.0 - ssim(color, target))
+    valid = frame.obs.depth > 0
+    expected = out.expected_depth()
+    l_depth = torch.where(valid, (expected - frame.obs.depth).abs(), torch.zeros_like(expected)).sum()
+    return cfg.lambda_color * l_color, cfg.lambda_depth * l_depth / valid.sum().clamp(min=1)
+
+
+def spatial_term(dynamic: DynamicMap, neighbours: Neighbours) -> Tensor:
+    """Unweighted ``L_sp``: mean over Gaussians with neighbours of the distance between a
+    Gaussian's velocity and the mean velocity of its neighbours, metres per second."""
+    has = neighbours.found
+    if not bool(has.any()):
+        return dynamic.positions.sum() * 0.0
+    v = dynamic.velocities()
+    index = neighbours.index[has]
+    summed = (v[index.clamp(min=0)] * (index >= 0).unsqueeze(-1)).sum(dim=1)
+    mean = summed / neighbours.count[has].unsqueeze(-1)
+    return (v[has] - mean).norm(dim=1).mean()
+
+
+def motion_term(dynamic: DynamicMap, nxt: DynamicFrame) -> Tensor:
+    """Unweighted ``L_mc``: L1 between the dynamic Gaussians alone, sliced at ``nxt``'s time and
+    rendered at its pose, and ``nxt``'s colour on its moving pixels."""
+    out = render(nxt.obs.camera(nxt.T_cw), None, dynamic.gaussians(), nxt.time)
+    moving = nxt.moving.unsqueeze(-1)
+    count = nxt.moving.sum().clamp(min=1) * 3
+    return torch.where(moving, (out.color - nxt.obs.rgb).abs(), torch.zeros_like(out.color)).sum() / count
+
+
+def velocity_neighbours(dynamic: DynamicMap, time: float, cfg: DynamicConfig) -> Neighbours:
+    """The ``spatial_neighbours`` nearest dynamic Gaussians of each, by their positions at ``time``."""
+    with torch.no_grad():
+        positions = slice_dynamic(dynamic.gaussians(), time)[0].contiguous()
+    return radius_neighbours(positions, positions, cfg.knn_radius, cfg.spatial_neighbours, exclude_self=True)
+
+
+def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[DynamicFrame], cfg: DynamicConfig,
+                     ssim_weight: float, generator: torch.Generator) -> LossTerms | None:
+    """Run the retrospective optimisation; ``buffer[-1]`` is the current frame. Returns the terms
+    of the last finite step (None if no step ran). A step whose loss is not finite is skipped."""
+    if not len(dynamic) or not cfg.iterations:
+        return None
+    optimiser = adam(dynamic.parameters(), {
+        "positions": cfg.lr_means, "times": cfg.lr_time, "log_scales": cfg.lr_scales, "rotors_left": cfg.lr_rotation,
+        "rotors_right": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color})
+    neighbours = velocity_neighbours(dynamic, buffer[-1].time, cfg) if cfg.lambda_spatial > 0 else None
+    past = len(buffer) - 1 if cfg.retrospective else 0
+    last = None
+    for step in range(cfg.iterations):
+        i = replayed(step, past, generator)
+        i = len(buffer) - 1 if i is None else i
+        color, depth = hybrid_terms(static, dynamic, buffer[i], cfg, ssim_weight)
+        zero = color * 0.0
+        spatial = cfg.lambda_spatial * spatial_term(dynamic, neighbours) if neighbours is not None else zero
+        motion = cfg.lambda_motion * motion_term(dynamic, buffer[i + 1]) \
+            if cfg.lambda_motion > 0 and i + 1 < len(buffer) else zero
+        terms = LossTerms(color, depth, spatial, motion)
+        if step_if_finite(optimiser, terms.total(), dynamic.colors):
+            last = terms
+    return last

@@ -1,0 +1,33 @@
+"""Per-frame render scores and their means over a run."""
+
+import math
+
+import torch
+
+from d2gslam_warp.eval.image import psnr, ssim
+from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
+
+
+def test_whole_image_and_region_scores():
+    g = torch.Generator().manual_seed(0)
+    rgb = torch.rand(30, 40, 3, generator=g)
+    rendered = rgb.clone()
+    region = torch.zeros(30, 40, dtype=torch.bool)
+    region[10:20, 10:30] = True
+    rendered[region] = (rendered[region] + 0.2).clamp(0, 1)  # errors only inside the region
+    s = frame_scores(rendered, rgb, region)
+    assert s["psnr_db"] == float(psnr(rendered, rgb))
+    assert s["ssim"] == float(ssim(rendered, rgb))
+    assert s["dynamic_psnr_db"] < s["psnr_db"]  # the same error over fewer pixels
+    assert s["dynamic_ssim"] < s["ssim"] < 1.0
+    assert math.isnan(frame_scores(rendered, rgb, None)["dynamic_psnr_db"])
+    assert math.isnan(frame_scores(rendered, rgb, torch.zeros_like(region))["dynamic_ssim"])
+
+
+def test_means_skip_frames_without_a_region():
+    frames = [{"psnr_db": 20.0, "ssim": 0.5, "dynamic_psnr_db": 10.0, "dynamic_ssim": 0.2},
+              {"psnr_db": 30.0, "ssim": 0.7, "dynamic_psnr_db": math.nan, "dynamic_ssim": math.nan}]
+    m = mean_scores(frames)
+    assert m == {"render_psnr_db": 25.0, "render_ssim": 0.6, "render_dynamic_psnr_db": 10.0,
+                 "render_dynamic_ssim": 0.2, "render_dynamic_frames": 1}
+    assert mean_scores(frames[1:])["render_dynamic_psnr_db"] is None

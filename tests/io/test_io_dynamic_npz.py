@@ -1,0 +1,43 @@
+"""OUT/map/dynamic.npz: round trip and one-line errors for bad files."""
+
+import numpy as np
+import pytest
+import torch
+
+from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.dynamic_npz import read_dynamic_npz, write_dynamic_npz
+from d2gslam_warp.render import DYNAMIC_SHAPES, DynamicGaussians
+
+
+def random_set(m: int) -> DynamicGaussians:
+    g = torch.Generator().manual_seed(0)
+    return DynamicGaussians(**{f: torch.randn((m, *tail), generator=g) for f, tail in DYNAMIC_SHAPES.items()})
+
+
+def test_round_trip_keeps_every_value(tmp_path):
+    g = random_set(7)
+    write_dynamic_npz(tmp_path / "dynamic.npz", g, 1305031102.175304)
+    back, origin = read_dynamic_npz(tmp_path / "dynamic.npz")
+    assert origin == 1305031102.175304
+    for f in DYNAMIC_SHAPES:
+        assert torch.equal(getattr(back, f), getattr(g, f)), f
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dynamic.npz"]
+
+
+def test_empty_map_round_trips(tmp_path):
+    write_dynamic_npz(tmp_path / "d.npz", random_set(0), 0.0)
+    assert len(read_dynamic_npz(tmp_path / "d.npz")[0]) == 0
+
+
+def test_bad_files_name_the_problem(tmp_path):
+    (tmp_path / "junk.npz").write_text("not a zip")
+    with pytest.raises(InputError, match="junk.npz"):
+        read_dynamic_npz(tmp_path / "junk.npz")
+    arrays = {f: np.zeros((3, *tail), np.float32) for f, tail in DYNAMIC_SHAPES.items()}
+    np.savez(tmp_path / "missing.npz", **arrays)
+    with pytest.raises(InputError, match="time_origin"):
+        read_dynamic_npz(tmp_path / "missing.npz")
+    arrays["colors"] = np.zeros((3, 4), np.float32)
+    np.savez(tmp_path / "shape.npz", time_origin=0.0, **arrays)
+    with pytest.raises(InputError, match="colors"):
+        read_dynamic_npz(tmp_path / "shape.npz")
