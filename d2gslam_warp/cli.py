@@ -1,4 +1,4 @@
-"""The ``d2gslam`` command: generate data, run the system, evaluate trajectories, a demo.
+"""The ``d2gslam`` command: generate data, run the system, render its maps, evaluate trajectories, a demo.
 
 Every user error (missing file, bad config key, bad value) ends the command with one line
 ``d2gslam: error: <message>`` on stderr and exit status 2.
@@ -71,6 +71,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    from d2gslam_warp.replay import render_run
+
+    count = render_run(args.run, args.out, frame=args.frame, time=args.time, data_dir=args.data,
+                       device=args.device, progress=not args.quiet)
+    print(f"rendered {count} frame{'s' if count != 1 else ''} into {args.out}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from d2gslam_warp.config import load_config
     from d2gslam_warp.data.synthetic import generate_synthetic
@@ -137,12 +146,24 @@ def build_parser() -> Parser:
                      help="override a config key, e.g. --set data.max_dt=0.03 (repeatable, applied last)")
     run.set_defaults(func=cmd_run)
 
+    ren = sub.add_parser("render", help="render a run's static and dynamic maps at any frame's pose and time")
+    ren.add_argument("--run", required=True, help="run directory written by 'd2gslam run'")
+    ren.add_argument("--out", required=True, help="folder for rgb/, depth/ (and video.mp4); must not hold files")
+    ren.add_argument("--frame", type=int, help="render only this frame (index into trajectory.txt); default: all")
+    ren.add_argument("--time", type=float,
+                     help="slice the dynamic Gaussians at this time, seconds since the first frame (default: "
+                          "each frame's own time)")
+    ren.add_argument("--data", help="the run's input folder: also write video.mp4, input beside render")
+    ren.add_argument("--device", default="cpu")
+    ren.add_argument("--quiet", action="store_true", help="no progress lines")
+    ren.set_defaults(func=cmd_render)
+
     demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
     demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")
     demo.add_argument("--size", default="64x48")
     demo.add_argument("--frames", type=int, default=60)
     demo.add_argument("--movers", action="store_true",
-                      help="include the moving objects (the static pipeline does not model them yet)")
+                      help="include the moving objects (separated, and modelled with 4D Gaussians)")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--device", default="cpu")
     demo.set_defaults(func=cmd_demo)

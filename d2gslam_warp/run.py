@@ -5,6 +5,7 @@ was empty):
 
 * ``OUT/config.yaml``: the fully resolved config.
 * ``OUT/trajectory.txt``: camera-to-world pose of every input frame, TUM format, rgb timestamps.
+* ``OUT/intrinsics.json``: the camera of the processed (possibly rescaled) images.
 * ``OUT/map/static.ply``: the static Gaussians, standard 3DGS PLY layout.
 * ``OUT/map/dynamic.npz``: the dynamic 4D Gaussians (keys in ``d2gslam_warp/io/dynamic_npz.py``).
 * ``OUT/masks/<rgb timestamp>.png``: every frame's motion mask, 8-bit, 255 = moving content.
@@ -25,6 +26,7 @@ import torch
 from d2gslam_warp.config import Config, dump_config
 from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.open import open_sequence
+from d2gslam_warp.data.tum import intrinsics_json
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
 from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
@@ -179,6 +181,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
         write_mask_atomic(out / "masks" / f"{timestamp:.6f}.png", mask)
     write_text_atomic(out / "config.yaml", dump_config(config))
     write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
+    write_text_atomic(out / "intrinsics.json", intrinsics_json(sequence.intrinsics))
     m = slam.map
     write_gaussians_ply(out / "map" / "static.ply", m.means, m.log_scales, m.quats, m.opacity_logits, m.colors)
     if slam.dynamic is not None:

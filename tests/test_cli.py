@@ -203,7 +203,8 @@ def test_generate_then_run_end_to_end(tmp_path):
     assert result.returncode == 0, result.stderr
     metrics = json.loads(result.stdout)
     assert metrics["frames"] == 6 and metrics["frames_matched"] == 6
-    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "map", "masks", "metrics.json", "trajectory.txt"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["config.yaml", "intrinsics.json", "map", "masks", "metrics.json", "trajectory.txt"]
     again = d2gslam("generate", "synthetic", "--out", data, "--size", "64x48", "--frames", "6")
     assert_one_line_error(again, str(data), "not empty")
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from d2gslam_warp.config import load_config
-from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.data.tum import open_tum_sequence, read_intrinsics_json
 from d2gslam_warp.io.dynamic_npz import read_dynamic_npz
 from d2gslam_warp.io.ply import read_gaussians_ply
 from d2gslam_warp.io.trajectory import read_tum_trajectory
@@ -25,9 +25,11 @@ def static_run(static_synthetic, tmp_path_factory):
 
 
 def test_contract_files_exist(static_run):
-    _, out, _, _ = static_run
-    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "map", "masks", "metrics.json", "trajectory.txt"]
+    data, out, _, _ = static_run
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["config.yaml", "intrinsics.json", "map", "masks", "metrics.json", "trajectory.txt"]
     assert (out / "map" / "static.ply").is_file()
+    assert read_intrinsics_json(out / "intrinsics.json") == open_tum_sequence(data).intrinsics
 
 
 def test_config_round_trips(static_run):

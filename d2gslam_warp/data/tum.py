@@ -62,6 +62,13 @@ def read_file_list(path: Path) -> tuple[np.ndarray, list[Path]]:
     return np.asarray(stamps, np.float64)[order], [files[i] for i in order]
 
 
+def intrinsics_json(intrinsics: Intrinsics) -> str:
+    """The text of an ``intrinsics.json`` that :func:`read_intrinsics_json` reads back."""
+    k = intrinsics
+    return json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "width": k.width, "height": k.height,
+                       "distortion": list(k.distortion)}, indent=1) + "\n"
+
+
 def read_intrinsics_json(path: Path) -> Intrinsics:
     """Intrinsics from an ``intrinsics.json`` with keys fx fy cx cy width height [distortion]."""
     try:

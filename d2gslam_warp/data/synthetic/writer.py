@@ -20,6 +20,7 @@ import numpy as np
 
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.synthetic.scene import Mover
+from d2gslam_warp.data.tum import intrinsics_json
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.io.image import write_image
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
@@ -140,9 +141,6 @@ class TumFolderWriter:
             write_text_atomic(self.root / f"{name}.txt", "\n".join(lines) + "\n")
         write_tum_trajectory(self.root / "groundtruth.txt", np.asarray(self.timestamps), T_wc,
                              header="ground truth trajectory (camera to world): timestamp tx ty tz qx qy qz qw")
-        camera = {"fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx, "cy": intrinsics.cy,
-                  "width": intrinsics.width, "height": intrinsics.height,
-                  "distortion": list(intrinsics.distortion)}
-        write_text_atomic(self.root / "intrinsics.json", json.dumps(camera, indent=1) + "\n")
+        write_text_atomic(self.root / "intrinsics.json", intrinsics_json(intrinsics))
         write_text_atomic(self.root / "generator.json", json.dumps(generator, indent=1) + "\n")
         write_text_atomic(self.root / "objects.json", json.dumps(objects) + "\n")
