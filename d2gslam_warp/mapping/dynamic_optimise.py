@@ -25,11 +25,11 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.config import DynamicConfig
-from d2gslam_warp.eval.image import ssim
+from d2gslam_warp.eval.image import depth_l1
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
-from d2gslam_warp.mapping.optimise import adam, replayed, step_if_finite
+from d2gslam_warp.mapping.optimise import adam, color_loss, replayed, step_if_finite
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import StaticGaussians, render, slice_dynamic
 
@@ -58,17 +58,14 @@ class LossTerms:
         return self.color + self.depth + self.spatial + self.motion
 
 
-def hybrid_terms(static: StaticMap, dynamic: DynamicMap, frame: DynamicFrame, cfg: DynamicConfig,
+def hybrid_terms(static: StaticGaussians, dynamic: DynamicMap, frame: DynamicFrame, cfg: DynamicConfig,
                  ssim_weight: float) -> tuple[Tensor, Tensor]:
-    """Weighted ``L_c`` and ``L_d`` of the hybrid render of ``frame``; the static map is detached."""
-    fixed = StaticGaussians(*(t.detach() for t in static.parameters().values()))
-    out = render(frame.obs.camera(frame.T_cw), fixed, dynamic.gaussians(), frame.time)
-    color, target = out.color, frame.obs.rgb
-    l_color = (1.0 - ssim_weight) * (color - target).abs().mean() + ssim_weight * (1.0 - ssim(color, target))
-    valid = frame.obs.depth > 0
-    expected = out.expected_depth()
-    l_depth = torch.where(valid, (expected - frame.obs.depth).abs(), torch.zeros_like(expected)).sum()
-    return cfg.lambda_color * l_color, cfg.lambda_depth * l_depth / valid.sum().clamp(min=1)
+    """Weighted ``L_c`` and ``L_d`` of the render of ``static`` (held fixed: detached) and the
+    dynamic Gaussians at ``frame``'s pose and time."""
+    out = render(frame.obs.camera(frame.T_cw), static, dynamic.gaussians(), frame.time)
+    l_color = color_loss(out.color, frame.obs.rgb, ssim_weight)
+    l_depth = depth_l1(out.expected_depth(), frame.obs.depth)
+    return cfg.lambda_color * l_color, cfg.lambda_depth * l_depth
 
 
 def spatial_term(dynamic: DynamicMap, neighbours: Neighbours) -> Tensor:
@@ -110,12 +107,13 @@ def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[Dynami
         "positions": cfg.lr_means, "times": cfg.lr_time, "log_scales": cfg.lr_scales, "rotors_left": cfg.lr_rotation,
         "rotors_right": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color})
     neighbours = velocity_neighbours(dynamic, buffer[-1].time, cfg) if cfg.lambda_spatial > 0 else None
+    fixed = StaticGaussians(*(t.detach() for t in static.parameters().values()))
     past = len(buffer) - 1 if cfg.retrospective else 0
     last = None
     for step in range(cfg.iterations):
         i = replayed(step, past, generator)
         i = len(buffer) - 1 if i is None else i
-        color, depth = hybrid_terms(static, dynamic, buffer[i], cfg, ssim_weight)
+        color, depth = hybrid_terms(fixed, dynamic, buffer[i], cfg, ssim_weight)
         zero = color * 0.0
         spatial = cfg.lambda_spatial * spatial_term(dynamic, neighbours) if neighbours is not None else zero
         motion = cfg.lambda_motion * motion_term(dynamic, buffer[i + 1]) \

@@ -41,19 +41,19 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
     """``lambda_c L_c + lambda_d L_d`` of one keyframe rendered from the map."""
     out = render(kf.obs.camera(kf.T_cw), static.gaussians())
     color, target = out.color, kf.obs.rgb
-    valid = kf.obs.depth > 0
     if kf.static_pixels is not None:
         # pixels of moving content are compared with the render itself: no L1 error there, and SSIM
         # windows across the mask border see only the static side's mismatch
         keep = kf.static_pixels[..., None]
         target = torch.where(keep, target, color.detach())
-        valid = valid & kf.static_pixels
-    l1 = (color - target).abs().mean()
-    l_color = (1.0 - cfg.ssim_weight) * l1 + cfg.ssim_weight * (1.0 - ssim(color, target))
-    expected = out.expected_depth()
-    depth_error = torch.where(valid, (expected - kf.obs.depth).abs(), torch.zeros_like(expected))
-    l_depth = depth_error.sum() / valid.sum().clamp(min=1)
+    l_color = color_loss(color, target, cfg.ssim_weight)
+    l_depth = depth_l1(out.expected_depth(), kf.obs.depth, kf.static_pixels)
     return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth
+
+
+def color_loss(color: Tensor, target: Tensor, ssim_weight: float) -> Tensor:
+    """``L_c = (1 - w) L1 + w (1 - SSIM)`` of [H, W, 3] images, w = ``ssim_weight``."""
+    return (1.0 - ssim_weight) * (color - target).abs().mean() + ssim_weight * (1.0 - ssim(color, target))
 
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
