@@ -57,7 +57,7 @@ class CameraConfig:
 
 @dataclass
 class TrackingConfig:
-    """Camera tracking by rendering the static map (paper Sec. 3.D, first stage)."""
+    """Camera tracking by rendering the static map (paper Sec. 3.D, first stage), then both maps (second stage)."""
 
     iterations: int = doc("Largest number of pose optimisation steps per frame.", 100)
     lr_rotation: float = doc("Adam learning rate of the rotation part of the pose update (radians).", 0.003)
@@ -70,6 +70,16 @@ class TrackingConfig:
     lambda_color: float = doc("Weight lambda_c^t of the colour L1 term.", 0.9)
     lambda_depth: float = doc("Weight lambda_d^t of the depth L1 term.", 0.1)
     min_alpha: float = doc("Pixels count only where the rendered alpha exceeds this.", 0.95)
+    joint_iterations: int = doc("Largest number of pose steps of the second stage, against the static and "
+                                "dynamic maps together, on frames with moving content once the dynamic map is "
+                                "mature (tracking/joint.py); 0 switches the stage off.", 30)
+    joint_min_frames: int = doc("The dynamic map is mature only after this many frames with moving content "
+                                "(at most dynamic.replay_frames).", 3)
+    joint_max_color_error: float = doc("Mature only if both maps predicted the moving pixels of the latest frame "
+                                       "with moving content, before it was mapped, to this mean colour L1 per "
+                                       "channel or better.", 0.1)
+    joint_max_depth_error: float = doc("Mature only if they also predicted those pixels to this mean depth error "
+                                       "or better, metres.", 0.05)
 
 
 @dataclass
@@ -173,6 +183,12 @@ class DynamicConfig:
                             "dynamic, metres (about one static Gaussian's spacing at 2 m).", 0.02)
     knn_k: int = doc("Each moving point converts at most this many of its nearest static Gaussians.", 4)
     time_sigma: float = doc("Temporal standard deviation of a new or converted 4D Gaussian, seconds.", 0.3)
+    max_time_sigma: float = doc("The temporal scale of a 4D Gaussian is held at or below this, seconds: the "
+                                "replay buffer constrains a Gaussian over about its own span only, and one "
+                                "that grows longer-lived spreads over other times (see configs/README.md).", 0.3)
+    active_weight: float = doc("A frame's optimisation holds fixed the 4D Gaussians whose temporal weight is "
+                               "below this at the time of every frame in the buffer (Adam would move them at "
+                               "full step size on vanishing gradients).", 0.01)
     initial_opacity: float = doc("Peak opacity of a new 4D Gaussian.", 0.5)
     max_gaussians: int = doc("Largest number of dynamic Gaussians: a frame adds at most the room left.", 300000)
     replay_frames: int = doc("Dynamic replay buffer: past frames with moving content revisited by the "
@@ -344,8 +360,11 @@ def validate_optimisation(config: Config) -> None:
     """Ranges of the tracking, mapping, separation and dynamic keys."""
     rules = [
         ("tracking", ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
-        ("tracking", ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth"),
+        ("tracking", ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth",
+                      "joint_iterations", "joint_max_color_error", "joint_max_depth_error"),
          lambda v: v >= 0, "must be >= 0"),
+        ("tracking", ("joint_min_frames",), lambda v: 1 <= v <= config.dynamic.replay_frames,
+         f"must be in [1, dynamic.replay_frames = {config.dynamic.replay_frames}]"),
         ("tracking", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("mapping", ("init_downsample", "expand_downsample", "keyframe_every", "max_gaussians"), lambda v: v >= 1,
          "must be >= 1"),
@@ -365,7 +384,8 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("segment_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
         ("separation", ("carry_share",), lambda v: v > 0, "must be positive"),
         ("separation", ("depth_step",), lambda v: v > 0, "must be positive"),
-        ("dynamic", ("knn_radius", "time_sigma"), lambda v: v > 0, "must be positive"),
+        ("dynamic", ("knn_radius", "time_sigma", "max_time_sigma"), lambda v: v > 0, "must be positive"),
+        ("dynamic", ("active_weight",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("dynamic", ("knn_k", "spatial_neighbours"), lambda v: 1 <= v <= 32, "must be in [1, 32]"),
         ("dynamic", ("max_gaussians", "replay_frames"), lambda v: v >= 1, "must be >= 1"),
         ("dynamic", ("iterations", "lambda_color", "lambda_depth", "lambda_spatial", "lambda_motion", "lr_means",

@@ -13,7 +13,8 @@ was empty):
   PSNR and depth L1, PSNR and SSIM of every frame rendered from the final maps at its pose and
   time (whole image, and the moving region: ground-truth masks where the data has them, else the
   estimated ones), motion-mask IoU/precision/recall when the data has ground-truth masks
-  (means over the frames with a visible mover), per-stage timings, Gaussian counts, frames processed.
+  (means over the frames with a visible mover), per-stage timings, Gaussian counts, frames processed,
+  the frames the second tracking stage ran on (``joint_tracking_frames``) and its median steps.
 """
 
 import json
@@ -163,12 +164,15 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
             online.append(mask_scores(masks[-1], frame.motion_mask_gt))
     poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
     failures = [i for i, r in enumerate(reports) if r.tracking_failed]
+    joint_steps = [r.joint.iterations for r in reports if r.joint is not None]
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
                "dynamic_gaussians": reports[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
-               "frames_with_motion": sum(bool(m.any()) for m in masks)}
+               "frames_with_motion": sum(bool(m.any()) for m in masks),
+               "joint_tracking_frames": len(joint_steps),
+               "joint_tracking_steps_median": statistics.median(joint_steps) if joint_steps else 0}
     metrics.update(mean_mask_scores([mask_scores(masks[i], truth) for i, truth in truths.items()]))
     metrics.update({f"{key}_online": value for key, value in mean_mask_scores(online).items() if key != "mask_frames"})
     metrics.update(trajectory_metrics(sequence, poses_wc))

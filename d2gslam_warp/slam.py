@@ -4,8 +4,9 @@ Frame 0 fixes the world frame (its camera-to-world pose is the identity) and see
 (it is taken to be static). Every later frame: constant-velocity prediction, the motion mask at
 the predicted pose, render-based tracking on the static pixels, the motion mask again at the
 tracked pose when the first one holds anything (the mask of record: mapped with, held for the
-next frame and written; a mispredicted pose makes whole surfaces look as if they had moved), its
-confirmed part carried back over the recent frames that missed the mover
+next frame and written; a mispredicted pose makes whole surfaces look as if they had moved), once
+the dynamic map is mature the second tracking stage against both maps
+(``tracking/joint.py``), the mask's confirmed part carried back over the recent frames that missed the mover
 (``separation/revise.py``), and, when it is a keyframe, map expansion where the map does not
 explain the frame's static pixels, removal of the surfaces of earlier keyframes that it sees
 through (from their static pixels and from the map), keyframe optimisation and pruning. A frame
@@ -39,7 +40,8 @@ from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 from d2gslam_warp.separation.segmenter import make_segmenter
 from d2gslam_warp.separation.vanished import on_vanished_surface, vanished_pixels
 from d2gslam_warp.timing import StageClock, synchronize
-from d2gslam_warp.tracking.track import track
+from d2gslam_warp.tracking.joint import refine_with_dynamic
+from d2gslam_warp.tracking.track import TrackingResult, track
 
 
 @dataclass
@@ -62,6 +64,7 @@ class FrameReport:
         dynamic_gaussians: dynamic map size after the frame.
         dynamic_update: what the frame did to the dynamic map (None: nothing moved or dynamic
             mapping is off).
+        joint: the second tracking stage (None: not run, see ``refine_with_dynamic``).
         revised: the masks of earlier frames this frame revised (``separation/revise.py``), by
             frame index, [H, W] bool each; they replace those frames' masks of record.
     """
@@ -80,6 +83,7 @@ class FrameReport:
     gaussians: int
     dynamic_gaussians: int
     dynamic_update: DynamicUpdate | None
+    joint: TrackingResult | None
     revised: dict[int, Tensor]
 
 
@@ -110,6 +114,7 @@ class StaticSlam:
             self.first_timestamp = obs.timestamp
             T_cw = torch.eye(4, device=self.device)
             mask, iterations, loss, failed, stages, revised = no_motion(obs), 0, float("nan"), False, {}, {}
+            joint = None
             self.recent.append(RecentFrame(obs, T_cw, mask.dynamic))
             t1 = time.perf_counter()
             separation_s = tracking_s = 0.0
@@ -132,6 +137,14 @@ class StaticSlam:
             clock.restart()
             if self.config.separation.recheck and not failed and mask.masked:
                 mask = self.separate(obs, T_cw, clock)
+            synchronize(self.device)
+            t_recheck = time.perf_counter()
+            joint = self.refine_with_dynamic(obs, T_cw) if mask.masked and not failed else None
+            if joint is not None:
+                T_cw = joint.T_cw
+            synchronize(self.device)
+            t_joint = time.perf_counter()
+            clock.restart()
             self.hold.remember(mask)
             self.recent.append(RecentFrame(obs, T_cw, mask.dynamic))
             revised = {}
@@ -141,7 +154,8 @@ class StaticSlam:
             stages = clock.ms
             synchronize(self.device)
             t1 = time.perf_counter()
-            separation_s, tracking_s = (t_sep - t0) + (t1 - t_track), t_track - t_sep
+            separation_s = (t_sep - t0) + (t_recheck - t_track) + (t1 - t_joint)
+            tracking_s = (t_track - t_sep) + (t_joint - t_recheck)
             keyframe = not failed and self.expand_if_keyframe(obs, T_cw, mask)
         if keyframe:
             self.keyframes.append(Keyframe(obs, T_cw, ~mask.dynamic if mask.masked else None))
@@ -163,7 +177,15 @@ class StaticSlam:
         self.previous = obs
         return FrameReport(T_wc, keyframe, mask.dynamic, separation_s * 1e3, tracking_s * 1e3, (t2 - t1) * 1e3,
                            (t3 - t2) * 1e3, stages, iterations, loss, failed, len(self.map),
-                           len(self.dynamic.map) if self.dynamic is not None else 0, update, revised)
+                           len(self.dynamic.map) if self.dynamic is not None else 0, update, joint, revised)
+
+    def refine_with_dynamic(self, obs: Observation, T_cw: Tensor) -> TrackingResult | None:
+        """The second tracking stage from the first stage's ``T_cw`` [4, 4] (``tracking/joint.py``);
+        None when it is off or the dynamic map is not mature (``DynamicMapping.mature``)."""
+        t = self.config.tracking
+        if self.dynamic is None or not t.joint_iterations or not self.dynamic.mature(t):
+            return None
+        return refine_with_dynamic(self.map.gaussians(), self.dynamic.map.gaussians(), obs, T_cw, self.time_of(obs), t)
 
     def time_of(self, obs: Observation) -> float:
         """The frame's time for the dynamic map: seconds since the first frame processed."""

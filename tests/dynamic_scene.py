@@ -22,14 +22,16 @@ def wall() -> StaticMap:
     return static
 
 
-def patch(centre: torch.Tensor) -> StaticMap:
-    """A textured 24 cm square of small opaque Gaussians facing the camera, centred at ``centre``."""
-    oy, ox = torch.meshgrid(torch.linspace(-0.12, 0.12, 9), torch.linspace(-0.12, 0.12, 9), indexing="ij")
-    points = torch.stack([ox.flatten(), oy.flatten(), torch.zeros(81)], 1) + centre
+def patch(centre: torch.Tensor, size: float = 0.24, n: int = 9) -> StaticMap:
+    """A textured square (side ``size`` metres, ``n`` x ``n`` small opaque Gaussians) facing the
+    camera, centred at ``centre``."""
+    half = size / 2
+    oy, ox = torch.meshgrid(torch.linspace(-half, half, n), torch.linspace(-half, half, n), indexing="ij")
+    points = torch.stack([ox.flatten(), oy.flatten(), torch.zeros(n * n)], 1) + centre
     colors = torch.stack([0.5 + 0.5 * torch.sin(ox.flatten() * 30), 0.5 + 0.5 * torch.cos(oy.flatten() * 30),
-                          torch.full((81,), 0.2)], 1)
+                          torch.full((n * n,), 0.2)], 1)
     obj = StaticMap("cpu")
-    obj.add(points, torch.full((81,), 0.02), colors, 0.95)
+    obj.add(points, torch.full((n * n,), 0.67 * size / (n - 1)), colors, 0.95)
     return obj
 
 

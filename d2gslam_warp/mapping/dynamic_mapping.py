@@ -1,33 +1,76 @@
 """Per-frame dynamic mapping: expansion, retrospective optimisation and pruning of the 4D Gaussians.
 
-A frame whose motion mask holds anything enters the replay buffer; its moving content enters the
-dynamic map (``dynamic_expansion``), the dynamic Gaussians are optimised over the buffer
-(``dynamic_optimise``) and the nearly transparent ones are pruned. Frames without moving content
-leave the dynamic map as it is.
+A frame whose motion mask holds anything is first rendered from the maps as they are, to measure
+how well they predicted its moving content (:class:`MovingFit`); then it enters the replay buffer,
+its moving content enters the dynamic map (``dynamic_expansion``), the dynamic Gaussians are
+optimised over the buffer (``dynamic_optimise``) and the nearly transparent ones are pruned.
+Frames without moving content leave the dynamic map as it is.
+
+Maturity (when the second tracking stage may use the dynamic map, ``tracking/joint.py``): the map
+has been optimised over at least ``tracking.joint_min_frames`` frames with moving content and it
+predicted the latest of them, before being fitted to it: the render of both maps at that frame's
+tracked pose and time explained its moving pixels with valid depth to a mean colour error of at
+most ``tracking.joint_max_color_error`` (L1 per channel, colours in [0, 1]) and a mean depth error
+of at most ``tracking.joint_max_depth_error`` metres. That is what the second stage relies on
+(the map at a time it has not been fitted to yet); it is measured on the previous frame, not on the
+frame being tracked, so a poor first-stage pose cannot make a good map look immature.
 """
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-from d2gslam_warp.config import DynamicConfig, MappingConfig
+from d2gslam_warp.config import DynamicConfig, MappingConfig, TrackingConfig
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
 from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, optimise_dynamic
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
+
+
+@dataclass
+class MovingFit:
+    """How well the maps explain a frame's moving pixels with valid depth at its pose and time.
+
+    Attributes:
+        color_error: mean absolute colour error per channel (colours in [0, 1]); inf without pixels.
+        depth_error: mean absolute depth error, metres; inf without pixels.
+        pixels: how many pixels were compared.
+    """
+
+    color_error: float
+    depth_error: float
+    pixels: int
+
+
+def moving_fit(static: StaticMap, dynamic: DynamicMap, frame: DynamicFrame) -> MovingFit:
+    """The :class:`MovingFit` of both maps on ``frame``'s moving pixels (inf errors while the
+    dynamic map is empty)."""
+    obs = frame.obs
+    use = frame.moving & (obs.depth > 0)
+    n = int(use.sum())
+    if n == 0 or not len(dynamic):
+        return MovingFit(math.inf, math.inf, 0)
+    with torch.no_grad():
+        out = render(obs.camera(frame.T_cw), static.gaussians(), dynamic.gaussians(), frame.time)
+        color = (out.color - obs.rgb).abs().mean(dim=-1)[use].mean()
+        depth = (out.expected_depth() - obs.depth).abs()[use].mean()
+    return MovingFit(float(color), float(depth), n)
 
 
 @dataclass
 class DynamicUpdate:
-    """What one frame did to the dynamic map."""
+    """What one frame did to the dynamic map, and how well the maps had predicted the frame."""
 
     converted: int
     added: int
     pruned: int
     loss: float
+    prediction: MovingFit
 
 
 class DynamicMapping:
@@ -39,11 +82,13 @@ class DynamicMapping:
         self.map = DynamicMap(device)
         self.buffer: deque[DynamicFrame] = deque(maxlen=cfg.replay_frames)
         self.generator = torch.Generator().manual_seed(seed)
+        self.prediction: MovingFit | None = None
 
     def update(self, static: StaticMap, obs: Observation, T_cw: Tensor, moving: Tensor, time: float) -> DynamicUpdate:
         """Map the moving content ``moving`` [H, W] bool of frame ``obs`` at world-to-camera pose
         ``T_cw`` [4, 4] and ``time`` (seconds since the first frame)."""
         frame = DynamicFrame(obs, T_cw.detach(), moving, time)
+        self.prediction = moving_fit(static, self.map, frame)
         expansion = expand_dynamic(static, self.map, obs, frame.T_cw, moving, time, self.cfg, self.mapping,
                                    self.generator)
         self.buffer.append(frame)
@@ -51,4 +96,10 @@ class DynamicMapping:
                                  self.generator)
         pruned = self.map.prune(self.cfg.prune_opacity)
         loss = float(terms.total().detach()) if terms is not None else float("nan")
-        return DynamicUpdate(expansion.converted, expansion.added, pruned, loss)
+        return DynamicUpdate(expansion.converted, expansion.added, pruned, loss, self.prediction)
+
+    def mature(self, tracking: TrackingConfig) -> bool:
+        """Whether the second tracking stage may use the map (module docstring)."""
+        return (len(self.map) > 0 and len(self.buffer) >= tracking.joint_min_frames and self.prediction is not None
+                and self.prediction.color_error <= tracking.joint_max_color_error
+                and self.prediction.depth_error <= tracking.joint_max_depth_error)

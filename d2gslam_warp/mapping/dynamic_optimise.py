@@ -17,12 +17,20 @@ static and dynamic Gaussians together at that frame's pose and time, and minimis
   buffer's next frame after the step's frame and rendered at that frame's pose, against its
   colour on its moving pixels (L1). For the current frame the next frame is not known yet, so
   the term applies to replayed frames only.
+
+Two bounds keep the Gaussians to the times the buffer constrains. The 4D Gaussians whose temporal
+weight is below ``dynamic.active_weight`` at every buffer frame's time are held fixed (their
+gradients are zeroed; Adam, which normalises gradient magnitudes, would otherwise move a nearly
+invisible Gaussian at full step size). After every step the temporal scale is clamped to at most
+``dynamic.max_time_sigma``.
 """
 
+import math
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+from torch.utils.hooks import RemovableHandle
 
 from d2gslam_warp.config import DynamicConfig
 from d2gslam_warp.eval.image import depth_l1
@@ -31,7 +39,7 @@ from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
 from d2gslam_warp.mapping.optimise import adam, color_loss, replayed, step_if_finite
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.render import StaticGaussians, render, slice_dynamic
+from d2gslam_warp.render import StaticGaussians, detached, render, slice_dynamic
 
 
 @dataclass
@@ -97,6 +105,24 @@ def velocity_neighbours(dynamic: DynamicMap, time: float, cfg: DynamicConfig) ->
     return radius_neighbours(positions, positions, cfg.knn_radius, cfg.spatial_neighbours, exclude_self=True)
 
 
+def active_in_buffer(dynamic: DynamicMap, buffer: list[DynamicFrame], min_weight: float) -> Tensor:
+    """[M] bool: the Gaussians whose temporal weight reaches ``min_weight`` at some buffer frame's time."""
+    with torch.no_grad():
+        g = dynamic.gaussians()
+        sliced = torch.stack([slice_dynamic(g, frame.time)[2] for frame in buffer])
+        weight = sliced.amax(dim=0) / torch.sigmoid(g.opacity_logits).clamp(min=1e-12)
+    return weight >= min_weight
+
+
+def hold_fixed(params: dict[str, Tensor], moving: Tensor) -> list[RemovableHandle]:
+    """Gradient hooks that zero the rows of every parameter tensor where ``moving`` [M] bool is
+    False; remove the returned handles when done."""
+    def hook(grad: Tensor) -> Tensor:
+        return grad * moving.view(-1, *([1] * (grad.dim() - 1)))
+
+    return [p.register_hook(hook) for p in params.values()]
+
+
 def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[DynamicFrame], cfg: DynamicConfig,
                      ssim_weight: float, generator: torch.Generator) -> LossTerms | None:
     """Run the retrospective optimisation; ``buffer[-1]`` is the current frame. Returns the terms
@@ -107,18 +133,27 @@ def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[Dynami
         "positions": cfg.lr_means, "times": cfg.lr_time, "log_scales": cfg.lr_scales, "rotors_left": cfg.lr_rotation,
         "rotors_right": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color})
     neighbours = velocity_neighbours(dynamic, buffer[-1].time, cfg) if cfg.lambda_spatial > 0 else None
-    fixed = StaticGaussians(*(t.detach() for t in static.parameters().values()))
+    fixed = detached(static.gaussians())
     past = len(buffer) - 1 if cfg.retrospective else 0
+    frames = buffer if cfg.retrospective else buffer[-1:]
+    handles = hold_fixed(dynamic.parameters(), active_in_buffer(dynamic, frames, cfg.active_weight))
+    max_log_time_scale = math.log(cfg.max_time_sigma)
     last = None
-    for step in range(cfg.iterations):
-        i = replayed(step, past, generator)
-        i = len(buffer) - 1 if i is None else i
-        color, depth = hybrid_terms(fixed, dynamic, buffer[i], cfg, ssim_weight)
-        zero = color * 0.0
-        spatial = cfg.lambda_spatial * spatial_term(dynamic, neighbours) if neighbours is not None else zero
-        motion = cfg.lambda_motion * motion_term(dynamic, buffer[i + 1]) \
-            if cfg.lambda_motion > 0 and i + 1 < len(buffer) else zero
-        terms = LossTerms(color, depth, spatial, motion)
-        if step_if_finite(optimiser, terms.total(), dynamic.colors):
-            last = terms
+    try:
+        for step in range(cfg.iterations):
+            i = replayed(step, past, generator)
+            i = len(buffer) - 1 if i is None else i
+            color, depth = hybrid_terms(fixed, dynamic, buffer[i], cfg, ssim_weight)
+            zero = color * 0.0
+            spatial = cfg.lambda_spatial * spatial_term(dynamic, neighbours) if neighbours is not None else zero
+            motion = cfg.lambda_motion * motion_term(dynamic, buffer[i + 1]) \
+                if cfg.lambda_motion > 0 and i + 1 < len(buffer) else zero
+            terms = LossTerms(color, depth, spatial, motion)
+            if step_if_finite(optimiser, terms.total(), dynamic.colors):
+                with torch.no_grad():
+                    dynamic.log_scales[:, 3].clamp_(max=max_log_time_scale)
+                last = terms
+    finally:
+        for handle in handles:
+            handle.remove()
     return last

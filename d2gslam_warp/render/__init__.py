@@ -7,9 +7,9 @@
 import torch
 
 from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, RasterSettings, StaticActivation
-from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background
+from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background, detached
 
-__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render", "slice_dynamic"]
+__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render", "detached", "slice_dynamic"]
 
 
 def check_tensor(name: str, t: torch.Tensor, shape: tuple, device: torch.device) -> None:

@@ -37,7 +37,7 @@ Conventions (shared by the Warp rasteriser and the dense torch reference):
 * Hybrid rendering: the static set and the sliced dynamic set are sorted together by depth.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import torch
 from torch import Tensor
@@ -133,6 +133,11 @@ def expected_depth(depth: Tensor, alpha: Tensor) -> Tensor:
     """[H, W] alpha-weighted depth [H, W] divided by alpha [H, W] (floored at 1e-6): the mean depth of
     what a pixel sees, metres."""
     return depth / alpha.clamp(min=1e-6)
+
+
+def detached(gaussians: StaticGaussians | DynamicGaussians) -> StaticGaussians | DynamicGaussians:
+    """The same Gaussians with every tensor detached from autograd (a map held fixed)."""
+    return replace(gaussians, **{f.name: getattr(gaussians, f.name).detach() for f in fields(gaussians)})
 
 
 def as_background(background, device: torch.device) -> Tensor:

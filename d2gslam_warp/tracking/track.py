@@ -8,6 +8,7 @@ expected depth of the visible surface.
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -61,32 +62,38 @@ def photometric_geometric_loss(obs: Observation, out: RenderOutput, min_alpha: f
 def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingConfig,
           static_pixels: Tensor | None = None) -> TrackingResult:
     """Refine ``T_cw_init`` [4, 4] (world-to-camera) against the static map; see the module docstring.
-    ``static_pixels`` [H, W] bool, when given, are the only pixels the loss may use (motion masks).
+    ``static_pixels`` [H, W] bool, when given, are the only pixels the loss may use (motion masks)."""
+    gaussians = static.gaussians()
+    return refine_pose(obs, T_cw_init, lambda T_cw: render(obs.camera(T_cw), gaussians), cfg, cfg.iterations,
+                       static_pixels)
+
+
+def refine_pose(obs: Observation, T_cw_init: Tensor, render_at: Callable[[Tensor], RenderOutput],
+                cfg: TrackingConfig, iterations: int, pixels: Tensor | None = None) -> TrackingResult:
+    """Minimise the photometric-geometric loss of ``render_at(T_cw)`` over the pose, from ``T_cw_init``.
 
     Adam steps on the twist, with the learning rates decaying linearly to a tenth over the
-    iterations so the pose settles instead of jittering at the Adam step size; the pose of the
-    lowest loss seen is returned. Stops early once the loss has not improved by a relative
-    ``converged_step`` for ``patience`` steps, or at a step without usable pixels or with a non-finite loss.
+    ``iterations`` so the pose settles instead of jittering at the Adam step size; the pose of the
+    lowest loss seen is returned (``T_cw_init`` when no step lowered it). Stops early once the loss
+    has not improved by a relative ``converged_step`` for ``patience`` steps, or at a step without
+    usable pixels or with a non-finite loss. ``pixels`` [H, W] bool limits the loss (None: all).
     """
     device = T_cw_init.device
     xi = torch.zeros(6, dtype=torch.float32, device=device, requires_grad=True)
     optimiser = torch.optim.Adam([xi], lr=1.0)
-    schedule = torch.optim.lr_scheduler.LinearLR(optimiser, 1.0, 0.1, total_iters=max(1, cfg.iterations))
+    schedule = torch.optim.lr_scheduler.LinearLR(optimiser, 1.0, 0.1, total_iters=max(1, iterations))
     lr = torch.tensor([cfg.lr_translation] * 3 + [cfg.lr_rotation] * 3, device=device)
-    gaussians = static.gaussians()
     T0 = T_cw_init.detach()
     best_loss, best_xi, best_pixels, since_best, steps = float("inf"), xi.detach().clone(), 0, 0, 0
-    for _ in range(cfg.iterations):
+    for _ in range(iterations):
         steps += 1
-        T_cw = se3_exp(xi * lr) @ T0
-        out = render(obs.camera(T_cw), gaussians)
-        loss, pixels = photometric_geometric_loss(obs, out, cfg.min_alpha, cfg.lambda_color, cfg.lambda_depth,
-                                                  static_pixels)
+        out = render_at(se3_exp(xi * lr) @ T0)
+        loss, used = photometric_geometric_loss(obs, out, cfg.min_alpha, cfg.lambda_color, cfg.lambda_depth, pixels)
         value = float(loss.detach())
-        if pixels == 0 or not math.isfinite(value):
+        if used == 0 or not math.isfinite(value):
             break
         if value < best_loss * (1.0 - cfg.converged_step):
-            best_loss, best_xi, best_pixels, since_best = value, xi.detach().clone(), pixels, 0
+            best_loss, best_xi, best_pixels, since_best = value, xi.detach().clone(), used, 0
         else:
             since_best += 1
             if since_best >= cfg.patience:
