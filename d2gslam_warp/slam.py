@@ -5,8 +5,8 @@ Frame 0 fixes the world frame (its camera-to-world pose is the identity) and see
 the predicted pose, render-based tracking on the static pixels, the motion mask again at the
 tracked pose when the first one holds anything (the mask of record: mapped with, held for the
 next frame and written; a mispredicted pose makes whole surfaces look as if they had moved), once
-the dynamic map is mature the second tracking stage against both maps
-(``tracking/joint.py``), the mask's confirmed part carried back over the recent frames that missed the mover
+the dynamic map is mature the second tracking stage against both maps (``tracking/joint.py``),
+the mask's confirmed part carried back over the recent frames that missed the mover
 (``separation/revise.py``), and, when it is a keyframe, map expansion where the map does not
 explain the frame's static pixels, removal of the surfaces of earlier keyframes that it sees
 through (from their static pixels and from the map), keyframe optimisation and pruning. A frame
