@@ -1,5 +1,6 @@
 """Shared fixtures: the real TUM clip in ../shared (skipped when absent) and tiny hand-made folders."""
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -14,6 +15,14 @@ TUM_CLIP = SHARED / "data" / "tum_fr1_xyz_37"
 
 DEVICES = [pytest.param("cpu", id="cpu"), pytest.param("cuda:0", id="cuda", marks=pytest.mark.cuda)]
 """Parametrise a test over these to run it on CPU and, where a GPU exists, on CUDA."""
+
+
+def load_app(name: str):
+    """Import ``apps/<name>.py`` (not a package) as a module."""
+    spec = importlib.util.spec_from_file_location(name, REPO / "apps" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def pytest_collection_modifyitems(config, items):

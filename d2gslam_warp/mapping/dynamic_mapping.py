@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.config import DynamicConfig, MappingConfig, TrackingConfig
+from d2gslam_warp.eval.image import depth_l1
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
@@ -58,7 +59,7 @@ def moving_fit(static: StaticMap, dynamic: DynamicMap, frame: DynamicFrame) -> M
     with torch.no_grad():
         out = render(obs.camera(frame.T_cw), static.gaussians(), dynamic.gaussians(), frame.time)
         color = (out.color - obs.rgb).abs().mean(dim=-1)[use].mean()
-        depth = (out.expected_depth() - obs.depth).abs()[use].mean()
+        depth = depth_l1(out.expected_depth(), obs.depth, frame.moving)
     return MovingFit(float(color), float(depth), n)
 
 

@@ -114,11 +114,11 @@ def active_in_buffer(dynamic: DynamicMap, buffer: list[DynamicFrame], min_weight
     return weight >= min_weight
 
 
-def hold_fixed(params: dict[str, Tensor], moving: Tensor) -> list[RemovableHandle]:
-    """Gradient hooks that zero the rows of every parameter tensor where ``moving`` [M] bool is
+def hold_fixed(params: dict[str, Tensor], free: Tensor) -> list[RemovableHandle]:
+    """Gradient hooks that zero the rows of every parameter tensor where ``free`` [M] bool is
     False; remove the returned handles when done."""
     def hook(grad: Tensor) -> Tensor:
-        return grad * moving.view(-1, *([1] * (grad.dim() - 1)))
+        return grad * free.view(-1, *([1] * (grad.dim() - 1)))
 
     return [p.register_hook(hook) for p in params.values()]
 

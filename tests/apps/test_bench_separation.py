@@ -1,20 +1,14 @@
 """The separation benchmark: bad arguments are one-line errors; a tiny run writes its table's JSON."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-APP = Path(__file__).resolve().parents[2] / "apps" / "bench_separation.py"
+from conftest import load_app
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_separation", APP)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_app("bench_separation")
 
 
 @pytest.mark.parametrize("argv, key", [(["--frames", "5"], "--frames"), (["--size", "64by48"], "--size")])

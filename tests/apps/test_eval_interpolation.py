@@ -2,7 +2,6 @@
 of the mapped ones against the run's own figures, and one-line errors for bad input."""
 
 import contextlib
-import importlib.util
 import io
 import json
 import shutil
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_app
 from scipy.spatial.transform import Rotation, Slerp
 
 from d2gslam_warp.config import load_config
@@ -25,10 +25,7 @@ MAPPED = 5
 
 @pytest.fixture(scope="module")
 def app():
-    spec = importlib.util.spec_from_file_location("eval_interpolation", APP)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_app("eval_interpolation")
 
 
 @pytest.fixture(scope="module")
