@@ -91,6 +91,13 @@ class MappingConfig:
     expand_downsample: int = doc("Keep one pixel in this many of the unobserved pixels of a new keyframe (at "
                                  "640x480; scaled with the image area, at least 1).", 128)
     iterations: int = doc("Optimisation steps after each new keyframe.", 150)
+    densify_every: int = doc("Every this many of those steps (before the last), Gaussians are added at the new "
+                             "keyframe's under-fit pixels (see densify_error); 0: never.", 50)
+    densify_error: float = doc("A static pixel with valid depth is under-fit when the render's colour differs "
+                               "from the keyframe's by more than this (mean absolute error over the channels, "
+                               "colours in [0, 1]).", 0.1)
+    densify_downsample: int = doc("Keep one pixel in this many of the under-fit pixels (at 640x480; scaled with "
+                                  "the image area, at least 1).", 8)
     window: int = doc("Earlier keyframes sampled with the new one during those steps.", 8)
     keyframe_translation: float = doc("New keyframe when the camera moved this far from the last one, metres.",
                                       0.05)
@@ -366,9 +373,10 @@ def validate_optimisation(config: Config) -> None:
         ("tracking", ("joint_min_frames",), lambda v: 1 <= v <= config.dynamic.replay_frames,
          f"must be in [1, dynamic.replay_frames = {config.dynamic.replay_frames}]"),
         ("tracking", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        ("mapping", ("init_downsample", "expand_downsample", "keyframe_every", "max_gaussians"), lambda v: v >= 1,
-         "must be >= 1"),
-        ("mapping", ("iterations", "window", "keyframe_translation", "keyframe_rotation", "new_surface_margin",
+        ("mapping", ("init_downsample", "expand_downsample", "densify_downsample", "keyframe_every", "max_gaussians"),
+         lambda v: v >= 1, "must be >= 1"),
+        ("mapping", ("iterations", "densify_every", "densify_error", "window", "keyframe_translation",
+                     "keyframe_rotation", "new_surface_margin",
                      "lambda_color", "lambda_depth", "lr_means", "lr_scales", "lr_rotation", "lr_opacity",
                      "lr_color", "prune_opacity"), lambda v: v >= 0, "must be >= 0"),
         ("mapping", ("keyframe_overlap", "unobserved_alpha", "ssim_weight"), lambda v: 0 <= v <= 1,

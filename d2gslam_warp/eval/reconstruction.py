@@ -1,6 +1,7 @@
 """How well the final maps reproduce the input frames: PSNR and SSIM of every frame rendered
 (static and dynamic Gaussians at the frame's estimated pose and time) against its colour image,
-over the whole image and over the frame's moving region."""
+over the whole image, over the frame's moving region and over the rest of the image (its static
+region)."""
 
 import math
 import statistics
@@ -9,18 +10,22 @@ from torch import Tensor
 
 from d2gslam_warp.eval.image import psnr, ssim, ssim_masked
 
-KEYS = ("psnr_db", "ssim", "dynamic_psnr_db", "dynamic_ssim")
+KEYS = ("psnr_db", "ssim", "dynamic_psnr_db", "dynamic_ssim", "static_psnr_db", "static_ssim")
 
 
 def frame_scores(rendered: Tensor, rgb: Tensor, region: Tensor | None) -> dict[str, float]:
     """Scores of one frame; ``rendered`` and ``rgb`` [H, W, 3] in [0, 1], ``region`` [H, W] bool
-    moving pixels (or None): the dynamic scores are NaN without a region."""
+    moving pixels (or None): the dynamic scores are NaN without a region, the static ones (outside
+    the region) equal the whole image's then."""
     image = rendered.detach().clamp(0, 1)
-    scores = {"psnr_db": float(psnr(image, rgb)), "ssim": float(ssim(image, rgb)),
-              "dynamic_psnr_db": math.nan, "dynamic_ssim": math.nan}
+    whole = {"psnr_db": float(psnr(image, rgb)), "ssim": float(ssim(image, rgb))}
+    scores = {**whole, "dynamic_psnr_db": math.nan, "dynamic_ssim": math.nan,
+              "static_psnr_db": whole["psnr_db"], "static_ssim": whole["ssim"]}
     if region is not None and bool(region.any()):
         scores["dynamic_psnr_db"] = float(psnr(image, rgb, mask=region))
         scores["dynamic_ssim"] = float(ssim_masked(image, rgb, region))
+        scores["static_psnr_db"] = float(psnr(image, rgb, mask=~region))
+        scores["static_ssim"] = float(ssim_masked(image, rgb, ~region))
     return scores
 
 

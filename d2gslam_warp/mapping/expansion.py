@@ -1,11 +1,16 @@
-"""New Gaussians from the pixels of a frame: the first frame, then what a keyframe newly sees."""
+"""New Gaussians from the pixels of a frame: the first frame, what a keyframe newly sees, and where
+the map under-fits a keyframe (densification)."""
 
 import torch
 from torch import Tensor
 
+from d2gslam_warp.config import MappingConfig
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
 from d2gslam_warp.render.types import RenderOutput
+from d2gslam_warp.resolution import area_at_resolution
 
 
 def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample: int,
@@ -67,3 +72,41 @@ def unobserved_pixels(rendered: RenderOutput, obs: Observation, min_alpha: float
     depth = rendered.expected_depth().detach()
     nearer = (obs.depth > 0) & (obs.depth < depth - margin)
     return (alpha < min_alpha) | nearer
+
+
+def underfit_pixels(rendered: RenderOutput, obs: Observation, static_pixels: Tensor | None, max_error: float) -> Tensor:
+    """[H, W] bool static pixels (``static_pixels`` [H, W] bool, None: all) with valid depth whose
+    rendered colour differs from the observed one by more than ``max_error`` (mean absolute error
+    over the channels, colours in [0, 1])."""
+    error = (rendered.color.detach() - obs.rgb).abs().mean(dim=-1)
+    underfit = (error > max_error) & (obs.depth > 0)
+    return underfit if static_pixels is None else underfit & static_pixels
+
+
+def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Tensor | None, cfg: MappingConfig,
+            generator: torch.Generator) -> int:
+    """Add Gaussians at a share of a keyframe's under-fit pixels (:func:`underfit_pixels`).
+
+    Texture finer than the spacing of the seeded Gaussians cannot be fitted by optimisation alone:
+    the new Gaussians, one per ``cfg.densify_downsample`` under-fit pixels at 640x480 (scaled with
+    the image area), sit on the observed surface with the pixel's colour, and are sized for that
+    finer spacing (:func:`add_pixels`).
+
+    Args:
+        static: the map to extend.
+        obs: the keyframe; ``T_cw``: [4, 4] its world-to-camera pose.
+        static_pixels: [H, W] bool its static pixels (None: all).
+        cfg: ``densify_error``, ``densify_downsample``, ``initial_opacity`` and the size cap
+            ``max_gaussians``.
+        generator: random source (CPU) of the subsampling.
+
+    Returns:
+        The number of Gaussians added.
+    """
+    with torch.no_grad():
+        rendered = render(obs.camera(T_cw), static.gaussians())
+    candidates = underfit_pixels(rendered, obs, static_pixels, cfg.densify_error)
+    k = obs.intrinsics
+    return add_pixels(static, obs, se3_inverse(T_cw), candidates,
+                      area_at_resolution(cfg.densify_downsample, k.width, k.height), cfg.initial_opacity, generator,
+                      max(0, cfg.max_gaussians - len(static)))

@@ -5,7 +5,9 @@ up to ``window`` earlier keyframes (alternating: the new keyframe every other st
 earlier one otherwise) and minimises ``lambda_c L_c + lambda_d L_d`` with
 ``L_c = (1 - w) L1 + w (1 - SSIM)`` (w = ssim_weight) and ``L_d`` the L1 of the rendered expected
 depth over valid pixels, both over the keyframe's static pixels only. Learning rates per parameter
-group from the config.
+group from the config. Every ``densify_every`` steps (before the last) the new keyframe's
+under-fit pixels receive new Gaussians (``expansion.densify``) and the optimiser starts afresh
+over the grown map.
 """
 
 from dataclasses import dataclass
@@ -16,6 +18,7 @@ from torch import Tensor
 from d2gslam_warp.config import MappingConfig
 from d2gslam_warp.eval.image import depth_l1, psnr, ssim
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.mapping.expansion import densify
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 
@@ -60,18 +63,26 @@ def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfi
                  generator: torch.Generator) -> float:
     """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss
     (NaN when the last step was skipped: its loss was not finite)."""
-    optimiser = adam(static.parameters(), {"means": cfg.lr_means, "log_scales": cfg.lr_scales,
-                                           "quats": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity,
-                                           "colors": cfg.lr_color})
+    optimiser = map_optimiser(static, cfg)
+    new = keyframes[-1]
     window = keyframes[-1 - cfg.window:-1]
     loss_value = float("nan")
     for step in range(cfg.iterations):
+        if cfg.densify_every and step and step % cfg.densify_every == 0:
+            if densify(static, new.obs, new.T_cw, new.static_pixels, cfg, generator):
+                optimiser = map_optimiser(static, cfg)
         past = replayed(step, len(window), generator)
         kf = keyframes[-1] if past is None else window[past]
         loss = mapping_loss(static, kf, cfg)
         if step_if_finite(optimiser, loss, static.colors) and step == cfg.iterations - 1:
             loss_value = float(loss.detach())
     return loss_value
+
+
+def map_optimiser(static: StaticMap, cfg: MappingConfig) -> torch.optim.Adam:
+    """Adam over the static map's parameters at the configured learning rates."""
+    return adam(static.parameters(), {"means": cfg.lr_means, "log_scales": cfg.lr_scales, "quats": cfg.lr_rotation,
+                                      "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color})
 
 
 def adam(params: dict[str, Tensor], lrs: dict[str, float]) -> torch.optim.Adam:

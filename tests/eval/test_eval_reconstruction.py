@@ -2,9 +2,10 @@
 
 import math
 
+import pytest
 import torch
 
-from d2gslam_warp.eval.image import psnr, ssim
+from d2gslam_warp.eval.image import psnr, ssim, ssim_masked
 from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
 
 
@@ -20,14 +21,22 @@ def test_whole_image_and_region_scores():
     assert s["ssim"] == float(ssim(rendered, rgb))
     assert s["dynamic_psnr_db"] < s["psnr_db"]  # the same error over fewer pixels
     assert s["dynamic_ssim"] < s["ssim"] < 1.0
-    assert math.isnan(frame_scores(rendered, rgb, None)["dynamic_psnr_db"])
+    assert s["static_psnr_db"] == math.inf  # no error outside the region
+    assert s["static_ssim"] == float(ssim_masked(rendered, rgb, ~region))
+    assert s["ssim"] < s["static_ssim"] < 1.0  # windows near the region see some of its error
+    no_region = frame_scores(rendered, rgb, None)
+    assert math.isnan(no_region["dynamic_psnr_db"])
+    assert (no_region["static_psnr_db"], no_region["static_ssim"]) == (s["psnr_db"], s["ssim"])
     assert math.isnan(frame_scores(rendered, rgb, torch.zeros_like(region))["dynamic_ssim"])
 
 
 def test_means_skip_frames_without_a_region():
-    frames = [{"psnr_db": 20.0, "ssim": 0.5, "dynamic_psnr_db": 10.0, "dynamic_ssim": 0.2},
-              {"psnr_db": 30.0, "ssim": 0.7, "dynamic_psnr_db": math.nan, "dynamic_ssim": math.nan}]
+    frames = [{"psnr_db": 20.0, "ssim": 0.5, "dynamic_psnr_db": 10.0, "dynamic_ssim": 0.2, "static_psnr_db": 24.0,
+               "static_ssim": 0.6},
+              {"psnr_db": 30.0, "ssim": 0.7, "dynamic_psnr_db": math.nan, "dynamic_ssim": math.nan,
+               "static_psnr_db": 30.0, "static_ssim": 0.7}]
     m = mean_scores(frames)
-    assert m == {"render_psnr_db": 25.0, "render_ssim": 0.6, "render_dynamic_psnr_db": 10.0,
-                 "render_dynamic_ssim": 0.2, "render_dynamic_frames": 1}
+    assert m == pytest.approx({"render_psnr_db": 25.0, "render_ssim": 0.6, "render_dynamic_psnr_db": 10.0,
+                 "render_dynamic_ssim": 0.2, "render_static_psnr_db": 27.0, "render_static_ssim": 0.65,
+                 "render_dynamic_frames": 1})
     assert mean_scores(frames[1:])["render_dynamic_psnr_db"] is None
