@@ -1,13 +1,16 @@
-"""New Gaussians from pixels: where they sit, how large they are, and which pixels count as unobserved."""
+"""New Gaussians from pixels: where they sit, how large they are, which pixels count as unobserved,
+and which as under-fit (densification)."""
 
 import numpy as np
 import torch
 
+from d2gslam_warp.config import load_config
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.rotation import quat_to_matrix
-from d2gslam_warp.mapping.expansion import add_pixels, unobserved_pixels
+from d2gslam_warp.mapping.expansion import add_pixels, densify, unobserved_pixels
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
 from d2gslam_warp.render.types import RenderOutput
 
 K = Intrinsics(fx=40.0, fy=44.0, cx=15.5, cy=11.5, width=32, height=24)
@@ -89,3 +92,52 @@ def test_unobserved_pixels():
     expected[:, :4] = True
     expected[10, 20] = True
     assert torch.equal(unobserved, expected)
+
+
+def striped_frame() -> Observation:
+    """A 48x32 frame of a fronto-parallel plane at 1 m: uniform grey on the left half, stripes 4
+    pixels wide (0.15 / 0.85) on the right half; one row has no depth."""
+    k = Intrinsics(fx=40.0, fy=40.0, cx=23.5, cy=15.5, width=48, height=32)
+    _, u = np.mgrid[0:32, 0:48]
+    grey = np.where(u < 24, 0.5, np.where((u // 4) % 2 == 0, 0.15, 0.85))
+    depth = np.ones((32, 48), dtype=np.float32)
+    depth[7] = 0.0
+    rgb = np.repeat(grey[..., None], 3, axis=-1).astype(np.float32)
+    return Observation(0, 0.0, torch.from_numpy(rgb), torch.from_numpy(depth), k)
+
+
+def test_densify_adds_a_gaussian_at_every_underfit_static_pixel():
+    """With a downsample of 1 every under-fit pixel (render colour off by more than densify_error,
+    checked here in numpy) that is static and has depth gets one Gaussian on the observed surface
+    with its colour, and no other pixel does."""
+    obs = striped_frame()
+    static = StaticMap("cpu")
+    add_pixels(static, obs, torch.eye(4), obs.depth > 0, 9, 0.5, torch.Generator().manual_seed(0))
+    seeded = len(static)
+    static_pixels = torch.ones(32, 48, dtype=torch.bool)
+    static_pixels[20:, 30:] = False
+    with torch.no_grad():
+        color = render(obs.camera(torch.eye(4)), static.gaussians()).color.numpy()
+    error = np.abs(color - obs.rgb.numpy()).mean(axis=-1)
+    expected = (error > 0.1) & (obs.depth.numpy() > 0) & static_pixels.numpy()
+    assert 100 < expected.sum() < expected.size - 100  # the check below has both kinds of pixel
+    cfg = load_config(None, ["mapping.densify_error=0.1", "mapping.densify_downsample=1"]).mapping
+    added = densify(static, obs, torch.eye(4), static_pixels, cfg, torch.Generator().manual_seed(1))
+    assert added == len(static) - seeded == expected.sum()
+    means = static.means[seeded:].detach().numpy()
+    u = np.round(obs.intrinsics.fx * means[:, 0] / means[:, 2] + obs.intrinsics.cx).astype(int)
+    v = np.round(obs.intrinsics.fy * means[:, 1] / means[:, 2] + obs.intrinsics.cy).astype(int)
+    got = np.zeros_like(expected)
+    got[v, u] = True
+    assert np.array_equal(got, expected)
+    np.testing.assert_allclose(means[:, 2], 1.0, atol=1e-6)
+    np.testing.assert_allclose(static.colors[seeded:].detach().numpy(), obs.rgb.numpy()[v, u], atol=1e-6)
+
+
+def test_densify_respects_the_size_cap():
+    obs = striped_frame()
+    static = StaticMap("cpu")
+    add_pixels(static, obs, torch.eye(4), obs.depth > 0, 9, 0.5, torch.Generator().manual_seed(0))
+    cfg = load_config(None, ["mapping.densify_downsample=1", f"mapping.max_gaussians={len(static) + 25}"]).mapping
+    assert densify(static, obs, torch.eye(4), None, cfg, torch.Generator()) == 25
+    assert densify(static, obs, torch.eye(4), None, cfg, torch.Generator()) == 0

@@ -3,14 +3,17 @@
 import pytest
 import torch
 from conftest import DEVICES
+from test_mapping_expansion import striped_frame
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.eval.image import psnr
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.mapping.expansion import add_pixels
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map, render_quality
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import render
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -35,3 +38,27 @@ def test_iterations_raise_psnr_of_every_keyframe(static_synthetic, device):
     for (psnr_before, l1_before), (psnr_after, l1_after) in zip(before, after):
         assert psnr_after > psnr_before + 3.0, (before, after)
         assert l1_after <= l1_before, (before, after)
+
+
+def test_densification_fits_texture_finer_than_the_seeding():
+    """Seeded at one pixel in 9, stripes 4 pixels wide cannot be fitted by optimisation alone;
+    with densification every 20 of 60 steps they render > 5 dB better, and the uniform half
+    stays within 1 dB."""
+    obs = striped_frame()
+    stripes = torch.zeros(32, 48, dtype=torch.bool)
+    stripes[:, 24:] = True
+    scores = {}
+    for every in (0, 20):
+        static = StaticMap("cpu")
+        generator = torch.Generator().manual_seed(0)
+        add_pixels(static, obs, torch.eye(4), obs.depth > 0, 9, 0.5, generator)
+        config = load_config(None, ["mapping.iterations=60", f"mapping.densify_every={every}",
+                                    "mapping.densify_downsample=1"])
+        optimise_map(static, [Keyframe(obs, torch.eye(4))], config.mapping, generator)
+        with torch.no_grad():
+            color = render(obs.camera(torch.eye(4)), static.gaussians()).color.clamp(0, 1)
+        valid = obs.depth > 0
+        scores[every] = (float(psnr(color, obs.rgb, mask=stripes & valid)),
+                         float(psnr(color, obs.rgb, mask=~stripes & valid)))
+    assert scores[20][0] > scores[0][0] + 5.0, scores
+    assert scores[20][1] > scores[0][1] - 1.0, scores
