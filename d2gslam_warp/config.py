@@ -95,9 +95,9 @@ class MappingConfig:
                              "keyframe's under-fit pixels (see densify_error); 0: never.", 50)
     densify_error: float = doc("A static pixel with valid depth is under-fit when the render's colour differs "
                                "from the keyframe's by more than this (mean absolute error over the channels, "
-                               "colours in [0, 1]).", 0.1)
+                               "colours in [0, 1]).", 0.05)
     densify_downsample: int = doc("Keep one pixel in this many of the under-fit pixels (at 640x480; scaled with "
-                                  "the image area, at least 1).", 8)
+                                  "the image area, at least 1).", 4)
     window: int = doc("Earlier keyframes sampled with the new one during those steps.", 8)
     keyframe_translation: float = doc("New keyframe when the camera moved this far from the last one, metres.",
                                       0.05)
