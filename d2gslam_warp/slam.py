@@ -27,7 +27,7 @@ from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.motion import predict_next_pose
 from d2gslam_warp.geometry.se3 import se3_inverse, se3_orthonormalize
 from d2gslam_warp.mapping.dynamic_mapping import DynamicMapping, DynamicUpdate
-from d2gslam_warp.mapping.expansion import add_pixels, unobserved_pixels
+from d2gslam_warp.mapping.expansion import add_at_rate, unobserved_pixels
 from d2gslam_warp.mapping.keyframes import is_keyframe
 from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
 from d2gslam_warp.observation import Observation
@@ -262,7 +262,4 @@ class StaticSlam:
     def add_gaussians(self, obs: Observation, T_cw: Tensor, candidates: Tensor, downsample_640: int) -> None:
         """Seed Gaussians at a share of the ``candidates`` [H, W] pixels of the frame at ``T_cw``: one
         in ``downsample_640`` at 640x480, scaled with the image area, within the map's size cap."""
-        m = self.config.mapping
-        k = obs.intrinsics
-        add_pixels(self.map, obs, se3_inverse(T_cw), candidates, area_at_resolution(downsample_640, k.width, k.height),
-                   m.initial_opacity, self.generator, max(0, m.max_gaussians - len(self.map)))
+        add_at_rate(self.map, obs, se3_inverse(T_cw), candidates, downsample_640, self.config.mapping, self.generator)

@@ -90,7 +90,7 @@ def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Te
     Texture finer than the spacing of the seeded Gaussians cannot be fitted by optimisation alone:
     the new Gaussians, one per ``cfg.densify_downsample`` under-fit pixels at 640x480 (scaled with
     the image area), sit on the observed surface with the pixel's colour, and are sized for that
-    finer spacing (:func:`add_pixels`).
+    finer spacing (:func:`add_at_rate`).
 
     Args:
         static: the map to extend.
@@ -106,7 +106,14 @@ def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Te
     with torch.no_grad():
         rendered = render(obs.camera(T_cw), static.gaussians())
     candidates = underfit_pixels(rendered, obs, static_pixels, cfg.densify_error)
+    return add_at_rate(static, obs, se3_inverse(T_cw), candidates, cfg.densify_downsample, cfg, generator)
+
+
+def add_at_rate(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample_640: int,
+                cfg: MappingConfig, generator: torch.Generator) -> int:
+    """:func:`add_pixels` at one candidate in ``downsample_640`` at 640x480 (scaled with the image
+    area), with ``cfg.initial_opacity``, within the map's size cap ``cfg.max_gaussians``;
+    ``T_wc`` [4, 4] camera-to-world. Returns the number added."""
     k = obs.intrinsics
-    return add_pixels(static, obs, se3_inverse(T_cw), candidates,
-                      area_at_resolution(cfg.densify_downsample, k.width, k.height), cfg.initial_opacity, generator,
-                      max(0, cfg.max_gaussians - len(static)))
+    return add_pixels(static, obs, T_wc, candidates, area_at_resolution(downsample_640, k.width, k.height),
+                      cfg.initial_opacity, generator, max(0, cfg.max_gaussians - len(static)))
