@@ -72,7 +72,7 @@ def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfi
             if densify(static, new.obs, new.T_cw, new.static_pixels, cfg, generator):
                 optimiser = map_optimiser(static, cfg)
         past = replayed(step, len(window), generator)
-        kf = keyframes[-1] if past is None else window[past]
+        kf = new if past is None else window[past]
         loss = mapping_loss(static, kf, cfg)
         if step_if_finite(optimiser, loss, static.colors) and step == cfg.iterations - 1:
             loss_value = float(loss.detach())

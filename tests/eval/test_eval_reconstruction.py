@@ -37,6 +37,6 @@ def test_means_skip_frames_without_a_region():
                "static_psnr_db": 30.0, "static_ssim": 0.7}]
     m = mean_scores(frames)
     assert m == pytest.approx({"render_psnr_db": 25.0, "render_ssim": 0.6, "render_dynamic_psnr_db": 10.0,
-                 "render_dynamic_ssim": 0.2, "render_static_psnr_db": 27.0, "render_static_ssim": 0.65,
-                 "render_dynamic_frames": 1})
+                               "render_dynamic_ssim": 0.2, "render_static_psnr_db": 27.0,
+                               "render_static_ssim": 0.65, "render_dynamic_frames": 1})
     assert mean_scores(frames[1:])["render_dynamic_psnr_db"] is None
