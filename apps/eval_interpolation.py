@@ -26,7 +26,6 @@ Usage: ``python apps/eval_interpolation.py --run OUT --data DIR [--device cpu|cu
 import argparse
 import json
 import math
-import re
 import sys
 from pathlib import Path
 
@@ -38,6 +37,7 @@ from d2gslam_warp.cli import Parser, quiet_warp
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.frame import Frame, Sequence
 from d2gslam_warp.data.open import open_sequence
+from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
 from d2gslam_warp.geometry.interpolation import interpolate_poses
@@ -52,14 +52,6 @@ MATCH_TOLERANCE_S = 1e-4
 ROWS = (("mapped", "mapped frames"), ("skipped", "skipped, own time"),
         ("skipped_nearest_time", "skipped, nearest mapped time"))
 """Key in the result's ``means`` and label of each table row."""
-
-
-def check_device(device: str) -> None:
-    """Raise InputError naming ``--device`` unless it is ``cpu`` or a CUDA device torch sees."""
-    cuda = re.fullmatch(r"cuda(?::(\d+))?", device)
-    if device != "cpu" and not (cuda and int(cuda[1] or 0) < torch.cuda.device_count()):
-        raise InputError(f"--device: expected cpu or a CUDA device torch sees ({torch.cuda.device_count()} "
-                         f"found), got {device!r}")
 
 
 def nearest_times(t_query: np.ndarray, t_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,7 +143,7 @@ def evaluate(run_dir: str | Path, data_dir: str | Path, device: str, progress: b
     Raises:
         InputError: bad device, run directory or input folder, or no skipped frame.
     """
-    check_device(device)
+    check_device(device, "--device")
     run_dir = Path(run_dir)
     maps = load_run(run_dir, device)
     sequence = open_input(run_dir, data_dir, maps)

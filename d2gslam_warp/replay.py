@@ -17,6 +17,7 @@ import torch
 
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.tum import read_file_list, read_intrinsics_json
+from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.dynamic_npz import read_dynamic_npz
@@ -97,6 +98,7 @@ def input_frames(data_dir: str | Path, timestamps: np.ndarray) -> list[Path]:
 def render_run(run_dir: str | Path, out_dir: str | Path, frame: int | None = None, time: float | None = None,
                data_dir: str | Path | None = None, device: str = "cpu", progress: bool = True) -> int:
     """Render the selected frames (all, or only ``frame``) into ``out_dir``; returns how many."""
+    check_device(device, "--device")
     maps = load_run(run_dir, device)
     n = len(maps.timestamps)
     if frame is not None and not 0 <= frame < n:

@@ -28,6 +28,7 @@ from d2gslam_warp.config import Config, dump_config
 from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.data.tum import intrinsics_json
+from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
 from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
@@ -48,14 +49,6 @@ def check_output_dir(out: Path) -> None:
     """Refuse an output folder that already holds files, so no earlier result is overwritten."""
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out}: output folder exists and is not empty; choose another --out or remove it")
-
-
-def check_device(device: str) -> None:
-    """Raise InputError when a CUDA device is asked for but torch sees none."""
-    if device.startswith("cuda"):
-        index = int(device.split(":")[1]) if ":" in device else 0
-        if not torch.cuda.is_available() or index >= torch.cuda.device_count():
-            raise InputError(f"run.device: {device} requested but torch sees no such CUDA device")
 
 
 def check_frames(sequence: Sequence, progress: bool) -> None:
@@ -145,7 +138,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     """
     out = Path(out_dir)
     check_output_dir(out)
-    check_device(config.run.device)
+    check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
     check_frames(sequence, config.run.progress)
     slam = StaticSlam(config, config.run.device)

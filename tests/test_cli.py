@@ -141,12 +141,15 @@ def test_unknown_config_key(make_tum_folder, tmp_path):
     assert_one_line_error(result, str(bad), "tracking.iteratons")
 
 
-def test_cuda_requested_without_cuda(make_tum_folder, tmp_path):
-    import torch
+def test_cuda_device_torch_does_not_see(make_tum_folder, tmp_path):
+    assert_one_line_error(run_cmd(make_tum_folder(), tmp_path / "out", "--device", "cuda:99"), "run.device",
+                          "cuda:99")
 
-    if torch.cuda.is_available():
-        pytest.skip("this machine has CUDA; the error path is for CPU-only machines")
-    assert_one_line_error(run_cmd(make_tum_folder(), tmp_path / "out", "--device", "cuda:0"), "run.device")
+
+def test_render_names_a_device_torch_does_not_see(tmp_path):
+    result = d2gslam("render", "--run", tmp_path / "run", "--out", tmp_path / "r", "--device", "cuda:99")
+    assert_one_line_error(result, "--device", "cuda:99")
+    assert not (tmp_path / "r").exists()
 
 
 def test_existing_output_is_kept(make_tum_folder, tmp_path):
