@@ -83,6 +83,34 @@ class TrackingConfig:
 
 
 @dataclass
+class BundleConfig:
+    """Dense bundle adjustment of the keyframe poses (paper Sec. 3.D, third stage; tracking/dba.py)."""
+
+    enabled: bool = doc("Adjust a window of keyframes after each new keyframe, and all of them at the end of the "
+                        "run (off until measured against render-based tracking alone: on the synthetic sequences "
+                        "DIS flow overestimates the image motion by about 5 %).", False)
+    window: int = doc("Keyframes in the local window: the new one and the ones before it; the oldest is held "
+                      "fixed.", 6)
+    long_edges: int = doc("Older keyframes outside the window joined to the new one, held fixed, when their "
+                          "views overlap (at most this many, the most recent first).", 2)
+    min_overlap: float = doc("Two keyframes are joined when at least this share of the sampled pixels of one, "
+                             "moved by the current poses, lands inside the other with depth in front, and at "
+                             "least this share of the samples passes the flow checks.", 0.3)
+    stride: int = doc("Correspondences are sampled one pixel in this many each way at 640x480 (scaled with the "
+                      "image size, at least 1); DROID-SLAM works at 1/8.", 8)
+    iterations: int = doc("Levenberg-Marquardt iterations of the local window.", 4)
+    final_iterations: int = doc("Levenberg-Marquardt iterations of the final pass over all keyframes, the first "
+                                "held fixed (0: none).", 10)
+    robust_scale: float = doc("Cauchy scale of the reprojection residual, pixels at 640x480 (scaled with the "
+                              "image size).", 2.0)
+    max_fb_error: float = doc("Correspondences whose forward and backward flows disagree by more than this are "
+                              "dropped, pixels at 640x480 (scaled).", 1.0)
+    fb_scale: float = doc("Confidence 1 / (1 + (e / fb_scale)^2) of a correspondence with forward-backward "
+                          "error e, pixels at 640x480 (scaled).", 0.5)
+    flow_preset: Literal["ultrafast", "fast", "medium"] = doc("OpenCV DIS optical-flow preset.", "medium")
+
+
+@dataclass
 class MappingConfig:
     """Incremental static 3D Gaussian mapping with keyframes (paper Sec. 3.C and Sec. 4)."""
 
@@ -237,6 +265,7 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig, metadata={"help": "Input reading."})
     camera: CameraConfig = field(default_factory=CameraConfig, metadata={"help": "Camera intrinsics."})
     tracking: TrackingConfig = field(default_factory=TrackingConfig, metadata={"help": "Camera tracking."})
+    dba: BundleConfig = field(default_factory=BundleConfig, metadata={"help": "Dense bundle adjustment."})
     mapping: MappingConfig = field(default_factory=MappingConfig, metadata={"help": "Static mapping."})
     separation: SeparationConfig = field(default_factory=SeparationConfig,
                                          metadata={"help": "Dynamic/static separation."})
@@ -400,6 +429,11 @@ def validate_optimisation(config: Config) -> None:
                      "lr_time", "lr_scales", "lr_rotation", "lr_opacity", "lr_color", "prune_opacity"),
          lambda v: v >= 0, "must be >= 0"),
         ("dynamic", ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
+        ("dba", ("window",), lambda v: v >= 2, "must be >= 2"),
+        ("dba", ("stride",), lambda v: v >= 1, "must be >= 1"),
+        ("dba", ("long_edges", "iterations", "final_iterations"), lambda v: v >= 0, "must be >= 0"),
+        ("dba", ("robust_scale", "max_fb_error", "fb_scale"), lambda v: v > 0, "must be positive"),
+        ("dba", ("min_overlap",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     ]
     for section, keys, ok, rule in rules:
         values = getattr(config, section)

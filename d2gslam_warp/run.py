@@ -19,6 +19,7 @@ was empty):
 
 import json
 import statistics
+import time
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import render
 from d2gslam_warp.slam import FrameReport, StaticSlam
+from d2gslam_warp.tracking.adjust import Adjustment
 
 
 def check_output_dir(out: Path) -> None:
@@ -79,7 +81,7 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
 
 def frame_ms(report: FrameReport) -> float:
     """Wall time of one frame over all stages, milliseconds."""
-    return report.separation_ms + report.tracking_ms + report.mapping_ms + report.dynamic_ms
+    return report.separation_ms + report.tracking_ms + report.mapping_ms + report.dynamic_ms + report.dba_ms
 
 
 def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.ndarray, masks: list,
@@ -106,14 +108,33 @@ def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.nd
     return result
 
 
+def bundle_adjustment_summary(slam: StaticSlam, final: Adjustment | None, final_ms: float) -> dict:
+    """What dense bundle adjustment did over the run: windows, edges, and the final pass."""
+    local = [a for a in slam.adjustments if a.report is not None]
+    out = {"enabled": slam.config.dba.enabled, "windows": len(local),
+           "edges": len(slam.adjuster.graph.edges) if slam.adjuster is not None else 0,
+           "window_cost_reduction_median": statistics.median(
+               [1.0 - a.report.final_cost / a.report.initial_cost for a in local if a.report.initial_cost > 0]
+           ) if local else None}
+    if final is not None and final.report is not None:
+        r = final.report
+        out["final"] = {"keyframes": final.nodes, "edges": final.edges, "iterations": r.iterations,
+                        "accepted": r.accepted, "initial_cost": r.initial_cost, "final_cost": r.final_cost,
+                        "pixels": r.pixels, "ms": final_ms}
+    return out
+
+
 def timing_summary(reports: list[FrameReport]) -> dict:
     """Per-stage wall times in milliseconds (mean and median over frames after the first; for each
     separation stage, over the frames it ran in)."""
     later = reports[1:] or reports
     out = {}
-    for stage in ("separation_ms", "tracking_ms", "mapping_ms", "dynamic_ms"):
+    for stage in ("separation_ms", "tracking_ms", "mapping_ms", "dynamic_ms", "dba_ms"):
         values = [getattr(r, stage) for r in later]
         out[stage] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
+    windows = [r.dba_ms for r in later if r.keyframe]
+    out["dba_ms_per_keyframe"] = {"mean": statistics.fmean(windows) if windows else 0.0,
+                                  "median": statistics.median(windows) if windows else 0.0, "keyframes": len(windows)}
     dynamic = [r.dynamic_ms for r in later if r.dynamic_update is not None]
     out["dynamic_ms_per_dynamic_frame"] = {"mean": statistics.fmean(dynamic) if dynamic else 0.0,
                                            "median": statistics.median(dynamic) if dynamic else 0.0,
@@ -155,7 +176,10 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
             truths[i] = frame.motion_mask_gt
             online.append(mask_scores(masks[-1], frame.motion_mask_gt))
-    poses_wc = np.stack([r.T_wc.cpu().numpy().astype(np.float64) for r in reports])
+    t_final = time.perf_counter()
+    final = slam.finish()
+    final_ms = (time.perf_counter() - t_final) * 1e3
+    poses_wc = np.stack([T.cpu().numpy().astype(np.float64) for T in slam.poses_wc])
     failures = [i for i, r in enumerate(reports) if r.tracking_failed]
     joint_steps = [r.joint.iterations for r in reports if r.joint is not None]
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
@@ -171,6 +195,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     metrics.update(trajectory_metrics(sequence, poses_wc))
     metrics.update(keyframe_render_quality(slam))
     metrics.update(reconstruction_quality(slam, sequence, poses_wc, masks, config.run.progress))
+    metrics["dba"] = bundle_adjustment_summary(slam, final, final_ms)
     metrics["timings"] = timing_summary(reports)
     (out / "map").mkdir(parents=True, exist_ok=True)
     (out / "masks").mkdir()

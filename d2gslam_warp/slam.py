@@ -40,6 +40,7 @@ from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 from d2gslam_warp.separation.segmenter import make_segmenter
 from d2gslam_warp.separation.vanished import on_vanished_surface, vanished_pixels
 from d2gslam_warp.timing import StageClock, synchronize
+from d2gslam_warp.tracking.adjust import Adjustment, BundleAdjuster
 from d2gslam_warp.tracking.joint import refine_with_dynamic
 from d2gslam_warp.tracking.track import TrackingResult, track
 
@@ -52,9 +53,10 @@ class FrameReport:
         T_wc: [4, 4] float32 estimated camera-to-world pose (detached, on the compute device).
         keyframe: whether the frame became a keyframe.
         dynamic: [H, W] bool motion mask of the frame (on the compute device).
-        separation_ms, tracking_ms, mapping_ms, dynamic_ms: wall time of the four stages,
+        separation_ms, tracking_ms, mapping_ms, dynamic_ms, dba_ms: wall time of the five stages,
             milliseconds (separation counts both of its passes, at the predicted and at the tracked
-            pose; dynamic is the dynamic mapping, 0 on frames without moving content).
+            pose; dynamic is the dynamic mapping, 0 on frames without moving content; dba is the
+            keyframe window's bundle adjustment, 0 on other frames).
         separation_stages: milliseconds of each separation stage that ran (``motion_mask``'s clock).
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
@@ -76,6 +78,7 @@ class FrameReport:
     tracking_ms: float
     mapping_ms: float
     dynamic_ms: float
+    dba_ms: float
     separation_stages: dict[str, float]
     tracking_iterations: int
     tracking_loss: float
@@ -105,6 +108,11 @@ class StaticSlam:
         self.dynamic = (DynamicMapping(config.dynamic, config.mapping, self.device, config.run.seed)
                         if config.dynamic.enabled and config.separation.enabled else None)
         self.first_timestamp = 0.0
+        self.adjuster: BundleAdjuster | None = None
+        self.anchor: dict[int, int] = {}
+        self.frame_indices: list[int] = []
+        self.adjustments: list[Adjustment] = []
+        """The local adjustment of every keyframe's window, in order."""
 
     def process(self, obs: Observation) -> FrameReport:
         """Track and map one frame; returns its pose and statistics."""
@@ -157,9 +165,15 @@ class StaticSlam:
             separation_s = (t_sep - t0) + (t_recheck - t_track) + (t1 - t_joint)
             tracking_s = (t_track - t_sep) + (t_joint - t_recheck)
             keyframe = not failed and self.expand_if_keyframe(obs, T_cw, mask)
+        self.anchor[obs.index] = len(self.keyframes) - 1 + int(keyframe)
+        t_dba = 0.0
         if keyframe:
             self.keyframes.append(Keyframe(obs, T_cw, ~mask.dynamic if mask.masked else None))
             self.forget_vanished()
+            t_dba = time.perf_counter()
+            T_cw = self.adjust_window(obs)
+            synchronize(self.device)
+            t_dba = time.perf_counter() - t_dba
             optimise_map(self.map, self.keyframes, m, self.generator)
             self.map.prune(m.prune_opacity, m.prune_scale)
             self.frames_since_keyframe = 0
@@ -174,10 +188,58 @@ class StaticSlam:
         t3 = time.perf_counter()
         T_wc = se3_orthonormalize(se3_inverse(T_cw))
         self.poses_wc.append(T_wc)
+        self.frame_indices.append(obs.index)
         self.previous = obs
-        return FrameReport(T_wc, keyframe, mask.dynamic, separation_s * 1e3, tracking_s * 1e3, (t2 - t1) * 1e3,
-                           (t3 - t2) * 1e3, stages, iterations, loss, failed, len(self.map),
-                           len(self.dynamic.map) if self.dynamic is not None else 0, update, joint, revised)
+        return FrameReport(T_wc, keyframe, mask.dynamic, separation_s * 1e3, tracking_s * 1e3,
+                           (t2 - t1 - t_dba) * 1e3, (t3 - t2) * 1e3, t_dba * 1e3, stages, iterations, loss, failed,
+                           len(self.map), len(self.dynamic.map) if self.dynamic is not None else 0, update, joint,
+                           revised)
+
+    def adjust_window(self, obs: Observation) -> Tensor:
+        """Add the new keyframe (``keyframes[-1]``, frame ``obs``) to the bundle adjustment's graph
+        and adjust its window (``tracking/adjust.py``); returns its world-to-camera pose [4, 4]
+        afterwards."""
+        cfg = self.config.dba
+        if not cfg.enabled:
+            return self.keyframes[-1].T_cw
+        if self.adjuster is None:
+            self.adjuster = BundleAdjuster(cfg, obs.intrinsics)
+        new = self.keyframes[-1]
+        self.adjuster.add_keyframe(obs.rgb, obs.depth, new.static_pixels, self.keyframe_poses())
+        adjustment = self.adjuster.local(self.keyframe_poses())
+        self.adjustments.append(adjustment)
+        self.apply(adjustment)
+        return new.T_cw
+
+    def finish(self) -> Adjustment | None:
+        """The final bundle adjustment over every keyframe (None when off or with nothing to
+        adjust); call once after the last frame."""
+        if self.adjuster is None or not self.config.dba.final_iterations:
+            return None
+        adjustment = self.adjuster.final(self.keyframe_poses())
+        self.apply(adjustment)
+        return adjustment
+
+    def keyframe_poses(self) -> Tensor:
+        """[K, 4, 4] camera-to-world pose of every keyframe."""
+        return se3_inverse(torch.stack([kf.T_cw for kf in self.keyframes]))
+
+    def apply(self, adjustment: Adjustment) -> None:
+        """Move with each keyframe's motion the keyframe, the frames it anchors (later frames up to
+        the next keyframe: poses, the revision window and the dynamic replay buffer) and its static
+        Gaussians. The dynamic Gaussians stay: the replay buffer refits them."""
+        motion = adjustment.motion
+        if adjustment.report is None:
+            return
+        inverse = se3_inverse(motion)
+        for k, kf in enumerate(self.keyframes):
+            kf.T_cw = kf.T_cw @ inverse[k]
+        self.poses_wc = [se3_orthonormalize(motion[self.anchor[i]] @ T)
+                         for i, T in zip(self.frame_indices, self.poses_wc)]
+        frames = list(self.recent) + (list(self.dynamic.buffer) if self.dynamic is not None else [])
+        for frame in frames:
+            frame.T_cw = frame.T_cw @ inverse[self.anchor[frame.obs.index]]
+        self.map.follow(motion)
 
     def refine_with_dynamic(self, obs: Observation, T_cw: Tensor) -> TrackingResult | None:
         """The second tracking stage from the first stage's ``T_cw`` [4, 4] (``tracking/joint.py``);
@@ -260,6 +322,8 @@ class StaticSlam:
         return True
 
     def add_gaussians(self, obs: Observation, T_cw: Tensor, candidates: Tensor, downsample_640: int) -> None:
-        """Seed Gaussians at a share of the ``candidates`` [H, W] pixels of the frame at ``T_cw``: one
-        in ``downsample_640`` at 640x480, scaled with the image area, within the map's size cap."""
-        add_at_rate(self.map, obs, se3_inverse(T_cw), candidates, downsample_640, self.config.mapping, self.generator)
+        """Seed Gaussians at a share of the ``candidates`` [H, W] pixels of the frame at ``T_cw``, the
+        keyframe about to be added: one in ``downsample_640`` at 640x480, scaled with the image area,
+        within the map's size cap."""
+        add_at_rate(self.map, obs, se3_inverse(T_cw), candidates, downsample_640, self.config.mapping, self.generator,
+                    anchor=len(self.keyframes))

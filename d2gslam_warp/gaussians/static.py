@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.gaussians.parameters import GaussianParameters
+from d2gslam_warp.geometry.rotation import matrix_to_quat, quat_multiply
 from d2gslam_warp.render import STATIC_SHAPES
 from d2gslam_warp.render.types import StaticGaussians
 
@@ -17,15 +18,20 @@ class StaticMap(GaussianParameters):
     metres, log_scales [N,3] log std-devs, quats [N,4] (w,x,y,z), opacity_logits [N], colors [N,3]
     RGB in [0, 1]. Adding or removing Gaussians replaces the tensors, so an optimiser must be
     created after the map changes.
+
+    Each Gaussian is anchored to the keyframe that added it (``anchor`` [N] int64, index into the
+    run's keyframes; -1: none): when bundle adjustment moves a keyframe, its Gaussians move with it
+    (:meth:`follow`).
     """
 
     SHAPES = STATIC_SHAPES
+    TAGS = {"anchor": -1}
 
     def gaussians(self) -> StaticGaussians:
         """The current parameters as the renderer's input (shares the tensors)."""
         return StaticGaussians(*(getattr(self, f) for f in self.SHAPES))
 
-    def add(self, means: Tensor, sigmas: Tensor, colors: Tensor, opacity: float) -> None:
+    def add(self, means: Tensor, sigmas: Tensor, colors: Tensor, opacity: float, anchor: int = -1) -> None:
         """Append isotropic Gaussians.
 
         Args:
@@ -33,6 +39,7 @@ class StaticMap(GaussianParameters):
             sigmas: [M] standard deviations, metres.
             colors: [M, 3] RGB in [0, 1].
             opacity: initial opacity in (0, 1) of every new Gaussian.
+            anchor: the keyframe they belong to (-1: none).
         """
         m = means.shape[0]
         f32 = dict(dtype=torch.float32, device=self.device)
@@ -42,7 +49,27 @@ class StaticMap(GaussianParameters):
             "quats": torch.tensor([1.0, 0.0, 0.0, 0.0], **f32).expand(m, 4),
             "opacity_logits": torch.full((m,), logit(opacity), **f32),
             "colors": colors,
+            "anchor": torch.full((m,), anchor),
         })
+
+    def follow(self, motion: Tensor) -> int:
+        """Move every anchored Gaussian rigidly with its keyframe; returns how many moved.
+
+        Args:
+            motion: [K, 4, 4] world-frame motion of each keyframe, ``T_wc_new @ inverse(T_wc_old)``
+                (identity for a keyframe that stayed).
+        """
+        k = motion.shape[0]
+        moved = (self.anchor >= 0) & (self.anchor < k)
+        if not bool(moved.any()):
+            return 0
+        M = motion.to(torch.float32)[self.anchor[moved]]
+        with torch.no_grad():
+            means, quats = self.means.detach().clone(), self.quats.detach().clone()
+            means[moved] = (M[:, :3, :3] @ means[moved, :, None])[..., 0] + M[:, :3, 3]
+            quats[moved] = quat_multiply(matrix_to_quat(M[:, :3, :3]), quats[moved])
+        self.means, self.quats = means.requires_grad_(True), quats.requires_grad_(True)
+        return int(moved.sum())
 
     def prune(self, min_opacity: float, max_scale: float) -> int:
         """Remove nearly transparent and oversized Gaussians; returns how many were removed."""

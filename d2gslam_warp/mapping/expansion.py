@@ -14,7 +14,7 @@ from d2gslam_warp.resolution import area_at_resolution
 
 
 def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample: int,
-               opacity: float, generator: torch.Generator, limit: int | None = None) -> int:
+               opacity: float, generator: torch.Generator, limit: int | None = None, anchor: int = -1) -> int:
     """Back-project a random 1/``downsample`` share of the candidate pixels into new Gaussians.
 
     Each new Gaussian sits at its pixel's depth, takes the pixel's colour, and is isotropic with a
@@ -32,6 +32,7 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
         opacity: initial opacity.
         generator: random source (on the CPU) of the subsampling.
         limit: add at most this many (a random subset of the kept pixels); None: no limit.
+        anchor: the keyframe the new Gaussians belong to (:class:`StaticMap`; -1: none).
 
     Returns:
         The number of Gaussians added.
@@ -46,7 +47,7 @@ def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Te
         return 0
     means, footprints = backproject(obs, T_wc, v, u)
     finite = torch.isfinite(means).all(dim=1)
-    static.add(means[finite], downsample ** 0.5 * footprints[finite], obs.rgb[v, u][finite], opacity)
+    static.add(means[finite], downsample ** 0.5 * footprints[finite], obs.rgb[v, u][finite], opacity, anchor)
     return int(finite.sum())
 
 
@@ -84,7 +85,7 @@ def underfit_pixels(rendered: RenderOutput, obs: Observation, static_pixels: Ten
 
 
 def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Tensor | None, cfg: MappingConfig,
-            generator: torch.Generator) -> int:
+            generator: torch.Generator, anchor: int = -1) -> int:
     """Add Gaussians at a share of a keyframe's under-fit pixels (:func:`underfit_pixels`).
 
     Texture finer than the spacing of the seeded Gaussians cannot be fitted by optimisation alone:
@@ -99,6 +100,7 @@ def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Te
         cfg: ``densify_error``, ``densify_downsample``, ``initial_opacity`` and the size cap
             ``max_gaussians``.
         generator: random source (CPU) of the subsampling.
+        anchor: the keyframe's index (the new Gaussians' anchor; -1: none).
 
     Returns:
         The number of Gaussians added.
@@ -106,14 +108,14 @@ def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Te
     with torch.no_grad():
         rendered = render(obs.camera(T_cw), static.gaussians())
     candidates = underfit_pixels(rendered, obs, static_pixels, cfg.densify_error)
-    return add_at_rate(static, obs, se3_inverse(T_cw), candidates, cfg.densify_downsample, cfg, generator)
+    return add_at_rate(static, obs, se3_inverse(T_cw), candidates, cfg.densify_downsample, cfg, generator, anchor)
 
 
 def add_at_rate(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample_640: int,
-                cfg: MappingConfig, generator: torch.Generator) -> int:
+                cfg: MappingConfig, generator: torch.Generator, anchor: int = -1) -> int:
     """:func:`add_pixels` at one candidate in ``downsample_640`` at 640x480 (scaled with the image
     area), with ``cfg.initial_opacity``, within the map's size cap ``cfg.max_gaussians``;
-    ``T_wc`` [4, 4] camera-to-world. Returns the number added."""
+    ``T_wc`` [4, 4] camera-to-world, ``anchor`` the keyframe's index. Returns the number added."""
     k = obs.intrinsics
     return add_pixels(static, obs, T_wc, candidates, area_at_resolution(downsample_640, k.width, k.height),
-                      cfg.initial_opacity, generator, max(0, cfg.max_gaussians - len(static)))
+                      cfg.initial_opacity, generator, max(0, cfg.max_gaussians - len(static)), anchor)

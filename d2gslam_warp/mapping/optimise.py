@@ -69,7 +69,7 @@ def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfi
     loss_value = float("nan")
     for step in range(cfg.iterations):
         if cfg.densify_every and step and step % cfg.densify_every == 0:
-            if densify(static, new.obs, new.T_cw, new.static_pixels, cfg, generator):
+            if densify(static, new.obs, new.T_cw, new.static_pixels, cfg, generator, len(keyframes) - 1):
                 optimiser = map_optimiser(static, cfg)
         past = replayed(step, len(window), generator)
         kf = new if past is None else window[past]

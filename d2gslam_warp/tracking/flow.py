@@ -58,22 +58,24 @@ def grid(height: int, width: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
     return v.ravel(), u.ravel()
 
 
-def edge_pixels(grey_i: np.ndarray, grey_j: np.ndarray, depth_i: np.ndarray, moving_i: np.ndarray | None,
-                moving_j: np.ndarray | None, stride: int, max_fb_error: float, fb_scale: float,
-                preset: str) -> EdgePixels:
+def pair_flows(grey_i: np.ndarray, grey_j: np.ndarray, preset: str) -> tuple[np.ndarray, np.ndarray]:
+    """Flows ``i -> j`` and ``j -> i`` (:func:`dis_flow`) of two grey images [H, W] uint8; both
+    directed edges of the pair are built from them (:func:`edge_pixels`)."""
+    return dis_flow(grey_i, grey_j, preset), dis_flow(grey_j, grey_i, preset)
+
+
+def edge_pixels(forward: np.ndarray, backward: np.ndarray, depth_i: np.ndarray, moving_i: np.ndarray | None,
+                moving_j: np.ndarray | None, stride: int, max_fb_error: float, fb_scale: float) -> EdgePixels:
     """The correspondences of edge ``i -> j`` (module docstring).
 
     Args:
-        grey_i, grey_j: [H, W] uint8 grey images of the two keyframes.
+        forward, backward: [H, W, 2] float32 flows ``i -> j`` and ``j -> i`` (:func:`pair_flows`).
         depth_i: [H, W] float32 depth of ``i``, metres, 0 where invalid.
         moving_i, moving_j: [H, W] bool motion masks (None: nothing moves).
         stride: sampling step, pixels.
         max_fb_error, fb_scale: forward-backward limit and confidence scale, pixels.
-        preset: DIS preset name (:data:`PRESETS`).
     """
-    h, w = grey_i.shape
-    forward = dis_flow(grey_i, grey_j, preset)
-    backward = dis_flow(grey_j, grey_i, preset)
+    h, w = depth_i.shape
     v, u = grid(h, w, stride)
     f = forward[v, u]
     q = np.stack([u + f[:, 0], v + f[:, 1]], axis=1).astype(np.float32)

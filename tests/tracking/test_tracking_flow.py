@@ -4,7 +4,7 @@ import numpy as np
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.open import open_sequence
-from d2gslam_warp.tracking.flow import edge_pixels, grey, grid
+from d2gslam_warp.tracking.flow import edge_pixels, grey, grid, pair_flows
 
 CONFIG = load_config(None, ["data.format=tum"])
 
@@ -20,8 +20,8 @@ def gt_projection(frame_i, frame_j, intr, pixels, depth) -> np.ndarray:
 def test_flow_targets_follow_the_true_motion(static_synthetic):
     seq = open_sequence(static_synthetic, CONFIG.data, CONFIG.camera)
     fi, fj = seq[0], seq[3]
-    got = edge_pixels(grey(fi.rgb), grey(fj.rgb), fi.depth, None, None, stride=2, max_fb_error=1.0, fb_scale=0.5,
-                      preset="medium")
+    got = edge_pixels(*pair_flows(grey(fi.rgb), grey(fj.rgb), "medium"), fi.depth, None, None, stride=2,
+                      max_fb_error=1.0, fb_scale=0.5)
     truth = gt_projection(fi, fj, seq.intrinsics, got.pixels.astype(np.float64), got.depth.astype(np.float64))
     error = np.linalg.norm(got.target - truth, axis=1)
     motion = np.linalg.norm(truth - got.pixels, axis=1)
@@ -36,8 +36,8 @@ def test_moving_pixels_and_pixels_without_depth_are_left_out(mover_synthetic):
     fi, fj = seq[10], seq[12]
     depth = fi.depth.copy()
     depth[:, :16] = 0.0
-    got = edge_pixels(grey(fi.rgb), grey(fj.rgb), depth, fi.motion_mask_gt, fj.motion_mask_gt, stride=2,
-                      max_fb_error=1.0, fb_scale=0.5, preset="medium")
+    got = edge_pixels(*pair_flows(grey(fi.rgb), grey(fj.rgb), "medium"), depth, fi.motion_mask_gt,
+                      fj.motion_mask_gt, stride=2, max_fb_error=1.0, fb_scale=0.5)
     u, v = got.pixels[:, 0].astype(int), got.pixels[:, 1].astype(int)
     assert fi.motion_mask_gt.any() and len(u) > 0
     assert not fi.motion_mask_gt[v, u].any()

@@ -1,0 +1,51 @@
+"""The static map's anchors: Gaussians that follow their keyframe render as before from the moved camera."""
+
+import torch
+
+from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
+from d2gslam_warp.render import Camera, render
+
+
+def anchored_map() -> StaticMap:
+    """Two groups of anisotropic, rotated Gaussians anchored to keyframes 0 and 1, and a few unanchored."""
+    g = torch.Generator().manual_seed(4)
+    static = StaticMap("cpu")
+    for anchor, n in ((0, 40), (1, 40), (-1, 10)):
+        means = torch.stack([torch.rand(n, generator=g) * 1.6 - 0.8, torch.rand(n, generator=g) * 1.2 - 0.6,
+                             1.5 + 1.5 * torch.rand(n, generator=g)], dim=1)
+        static.add(means, torch.full((n,), 0.05), torch.rand(n, 3, generator=g), 0.7, anchor)
+    with torch.no_grad():
+        static.log_scales.copy_(torch.rand(90, 3, generator=g) * 1.2 - 3.4)
+        static.quats.copy_(torch.randn(90, 4, generator=g))
+    return static
+
+
+def test_anchors_survive_keep_and_take():
+    static = anchored_map()
+    static.keep(torch.arange(90) % 3 != 0)
+    assert static.anchor.shape == (60,) and static.means.shape == (60, 3)
+    taken = static.take(static.anchor == 1)
+    assert (taken["anchor"] == 1).all() and not (static.anchor == 1).any()
+
+
+def test_followers_render_from_the_moved_keyframe_as_before():
+    """Move keyframe 1 by a rigid motion M: its Gaussians, seen from camera T_cw M^-1, render the
+    image they rendered from T_cw (checked against the render of that group alone, before)."""
+    static = anchored_map()
+    group = static.anchor == 1
+    T_cw = se3_exp(torch.tensor([0.05, -0.02, 0.1, 0.02, -0.03, 0.01]))
+    camera = lambda T: Camera(T, 60.0, 60.0, 31.5, 23.5, 64, 48)  # noqa: E731
+    only = StaticMap("cpu")
+    only.append({f: getattr(static, f).detach()[group] for f in static.SHAPES})
+    before = render(camera(T_cw), only.gaussians())
+    M = se3_exp(torch.tensor([0.2, 0.1, -0.15, 0.3, -0.2, 0.25]))
+    motion = torch.stack([torch.eye(4), M])
+    unanchored = static.means.detach()[static.anchor == -1].clone()
+    assert static.follow(motion) == 80
+    moved = StaticMap("cpu")
+    moved.append({f: getattr(static, f).detach()[group] for f in static.SHAPES})
+    after = render(camera(T_cw @ se3_inverse(M)), moved.gaussians())
+    assert (after.color - before.color).abs().max() < 1e-4
+    assert (after.alpha - before.alpha).abs().max() < 1e-4
+    assert torch.equal(static.means.detach()[static.anchor == -1], unanchored)
