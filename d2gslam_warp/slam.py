@@ -9,7 +9,9 @@ the dynamic map is mature the second tracking stage against both maps (``trackin
 the mask's confirmed part carried back over the recent frames that missed the mover
 (``separation/revise.py``), and, when it is a keyframe, map expansion where the map does not
 explain the frame's static pixels, removal of the surfaces of earlier keyframes that it sees
-through (from their static pixels and from the map), keyframe optimisation and pruning. A frame
+through (from their static pixels and from the map), with ``dba.enabled`` the bundle adjustment
+of its window of keyframes (``tracking/adjust.py``: keyframes, the frames and static Gaussians
+they anchor move together), keyframe optimisation and pruning. A frame
 whose mask holds anything then updates the dynamic map of 4D Gaussians
 (``mapping/dynamic_mapping.py``) at its time, seconds since frame 0.
 """
