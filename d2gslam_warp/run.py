@@ -111,11 +111,10 @@ def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.nd
 def bundle_adjustment_summary(slam: StaticSlam, final: Adjustment | None, final_ms: float) -> dict:
     """What dense bundle adjustment did over the run: windows, edges, and the final pass."""
     local = [a for a in slam.adjustments if a.report is not None]
+    reductions = [1.0 - a.report.final_cost / a.report.initial_cost for a in local if a.report.initial_cost > 0]
     out = {"enabled": slam.config.dba.enabled, "windows": len(local),
            "edges": len(slam.adjuster.graph.edges) if slam.adjuster is not None else 0,
-           "window_cost_reduction_median": statistics.median(
-               [1.0 - a.report.final_cost / a.report.initial_cost for a in local if a.report.initial_cost > 0]
-           ) if local else None}
+           "window_cost_reduction_median": statistics.median(reductions) if reductions else None}
     if final is not None and final.report is not None:
         r = final.report
         out["final"] = {"keyframes": final.nodes, "edges": final.edges, "iterations": r.iterations,
