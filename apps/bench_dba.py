@@ -15,16 +15,14 @@ Usage: ``python apps/bench_dba.py --device cuda:0 --out bench_dba.json [--keyfra
 """
 
 import argparse
-import json
 import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import torch
 
-from d2gslam_warp.cli import parse_size
+from d2gslam_warp.cli import parse_size, report
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
@@ -109,14 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--out", default="bench_dba.json")
     args = parser.parse_args(argv)
-    try:
-        result = bench(args)
-    except InputError as exc:
-        print(f"bench_dba: error: {exc}", file=sys.stderr)
-        return 2
-    print_table(result)
-    Path(args.out).write_text(json.dumps(result, indent=2))
-    return 0
+    return report("bench_dba", lambda: bench(args), print_table, args.out)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ Usage: ``python apps/bench_separation.py --device cuda:0 --size 640x480 --out be
 """
 
 import argparse
-import json
 import platform
 import statistics
 import sys
@@ -29,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from d2gslam_warp.cli import parse_size
+from d2gslam_warp.cli import parse_size, report
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.data.tum import open_tum_sequence
@@ -163,14 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--models", help="folder with yolox_nano.onnx and selfie_segmentation.onnx")
     parser.add_argument("--out", default="bench_separation.json")
     args = parser.parse_args(argv)
-    try:
-        result = bench(args)
-    except InputError as exc:
-        print(f"bench_separation: error: {exc}", file=sys.stderr)
-        return 2
-    print_table(result)
-    Path(args.out).write_text(json.dumps(result, indent=2))
-    return 0
+    return report("bench_separation", lambda: bench(args), print_table, args.out)
 
 
 if __name__ == "__main__":

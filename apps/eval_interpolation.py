@@ -23,8 +23,6 @@ Usage: ``python apps/eval_interpolation.py --run OUT --data DIR [--device cpu|cu
 [--out result.json] [--quiet]``
 """
 
-import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -33,7 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from d2gslam_warp.cli import Parser, quiet_warp
+from d2gslam_warp.cli import Parser, quiet_warp, report
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.frame import Frame, Sequence
 from d2gslam_warp.data.open import open_sequence
@@ -211,17 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     args = parser.parse_args(argv)
     quiet_warp()
-    try:
-        if args.out and not Path(args.out).resolve().parent.is_dir():
-            raise InputError(f"--out {args.out}: folder {Path(args.out).resolve().parent} not found")
-        result = evaluate(args.run, args.data, args.device, progress=not args.quiet)
-    except InputError as exc:
-        print(f"eval_interpolation: error: {exc}", file=sys.stderr)
-        return 2
-    print_table(result)
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2))
-    return 0
+    return report("eval_interpolation", lambda: evaluate(args.run, args.data, args.device, progress=not args.quiet),
+                  print_table, args.out)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import argparse
 import json
 import logging
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from d2gslam_warp.errors import InputError
@@ -18,6 +19,24 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog.split()[0]}: error: {message} (see '{self.prog} --help')\n")
+
+
+def report(prog: str, compute: Callable[[], dict], show: Callable[[dict], None], out: str | None) -> int:
+    """The tail of a benchmark or evaluation app: check that ``out``'s folder exists, run
+    ``compute``, print its result with ``show`` and write it as JSON to ``out`` (None: not written).
+    Bad input (an :class:`InputError`) is one line on stderr, ``prog: error: ...``, exit status 2,
+    and no file."""
+    try:
+        if out and not Path(out).resolve().parent.is_dir():
+            raise InputError(f"--out {out}: folder {Path(out).resolve().parent} not found")
+        result = compute()
+    except InputError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    show(result)
+    if out:
+        Path(out).write_text(json.dumps(result, indent=2))
+    return 0
 
 
 def parse_size(text: str) -> tuple[int, int]:

@@ -69,8 +69,8 @@ def test_file_errors_name_file_and_key(tmp_path, text, key):
     ("tracking.patience=0", "tracking.patience"), ("tracking.min_alpha=1", "tracking.min_alpha"),
     ("mapping.lr_means=-1e-4", "mapping.lr_means"), ("mapping.initial_opacity=1", "mapping.initial_opacity"),
     ("mapping.expand_downsample=0", "mapping.expand_downsample"), ("mapping.ssim_weight=2", "mapping.ssim_weight"),
-    ("dba.window=1", "dba.window"), ("dba.robust_scale=0", "dba.robust_scale"), ("dba.min_overlap=1.5", "dba.min_overlap"),
-    ("dba.flow_preset=slow", "dba.flow_preset"),
+    ("dba.window=1", "dba.window"), ("dba.robust_scale=0", "dba.robust_scale"),
+    ("dba.min_overlap=1.5", "dba.min_overlap"), ("dba.flow_preset=slow", "dba.flow_preset"),
 ])
 def test_override_and_range_errors_name_key(assignment, key):
     overrides = [assignment]

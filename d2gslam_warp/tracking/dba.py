@@ -114,6 +114,14 @@ def pixel_jacobians(T_wc: Tensor, corr: Correspondences, intr: Intrinsics, first
     residual = torch.zeros(n, 2, device=dev)
     valid = torch.zeros(n, dtype=torch.int32, device=dev)
     outputs = [view(residual, wp.vec2), view(valid)]
+    # Adjoints of the inputs other than the perturbations are accumulated by the adjoint launch and
+    # never read; one scratch set (kept referenced while the views are in use) serves both launches,
+    # as does one scratch copy of the outputs.
+    scratch = [torch.zeros(n, 2, device=dev), torch.zeros(n, device=dev), torch.zeros(n, 2, device=dev),
+               torch.zeros_like(T_src), torch.zeros_like(T_dst), torch.zeros_like(residual), torch.zeros_like(valid)]
+    scratch_in = [view(scratch[0], wp.vec2), view(scratch[1]), view(scratch[2], wp.vec2), None,
+                  view(scratch[3], wp.mat44), view(scratch[4], wp.mat44), 0.0, 0.0, 0.0, 0.0]
+    scratch_out = [view(scratch[5], wp.vec2), view(scratch[6])]
     rows = []
     with torch_stream(dev):
         wdev = warp_device(T_wc)
@@ -121,15 +129,10 @@ def pixel_jacobians(T_wc: Tensor, corr: Correspondences, intr: Intrinsics, first
         for component in range(2):
             seed = torch.zeros(n, 2, device=dev)
             seed[:, component] = 1.0
-            adj = [torch.zeros_like(corr.pixels[lo:hi]), torch.zeros(n, device=dev),
-                   torch.zeros(n, 2, device=dev), None, torch.zeros_like(T_src), torch.zeros_like(T_dst)]
             d_src, d_dst = torch.zeros(n, 6, device=dev), torch.zeros(n, 6, device=dev)
-            adj_inputs = [view(adj[0], wp.vec2), view(adj[1]), view(adj[2], wp.vec2), None, view(adj[4], wp.mat44),
-                          view(adj[5], wp.mat44), 0.0, 0.0, 0.0, 0.0, view(d_src, wp.spatial_vector),
-                          view(d_dst, wp.spatial_vector)]
-            wp.launch(kernels.residual_kernel, dim=n, inputs=inputs,
-                      outputs=[view(torch.zeros_like(residual), wp.vec2), view(torch.zeros_like(valid))],
-                      adj_inputs=adj_inputs, adj_outputs=[view(seed, wp.vec2), None], adjoint=True, device=wdev)
+            wp.launch(kernels.residual_kernel, dim=n, inputs=inputs, outputs=scratch_out,
+                      adj_inputs=scratch_in + [view(d_src, wp.spatial_vector), view(d_dst, wp.spatial_vector)],
+                      adj_outputs=[view(seed, wp.vec2), None], adjoint=True, device=wdev)
             rows += [d_src, d_dst]
     return PixelJacobians(residual, valid, *rows)
 

@@ -16,7 +16,8 @@ def bench():
 
 
 @pytest.mark.parametrize("argv, key", [(["--keyframes", "1"], "--keyframes"), (["--size", "64by48"], "--size"),
-                                       (["--device", "cuda:99"], "--device")])
+                                       (["--device", "cuda:99"], "--device"),
+                                       (["--out", "/nonexistent-folder/b.json"], "--out")])
 def test_bad_arguments_exit_2_naming_the_flag(bench, tmp_path, capsys, argv, key):
     out = tmp_path / "b.json"
     assert bench.main(["--device", "cpu", "--size", "64x48", "--out", str(out), *argv]) == 2
