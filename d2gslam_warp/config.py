@@ -108,6 +108,9 @@ class BundleConfig:
     fb_scale: float = doc("Confidence 1 / (1 + (e / fb_scale)^2) of a correspondence with forward-backward "
                           "error e, pixels at 640x480 (scaled).", 0.5)
     flow_preset: Literal["ultrafast", "fast", "medium"] = doc("OpenCV DIS optical-flow preset.", "medium")
+    mask_margin: float = doc("Correspondences this close to moving content (in either keyframe) are dropped, "
+                             "pixels at 640x480 (scaled): DIS flow bleeds from a moving object into the static "
+                             "pixels around it.", 32.0)
 
 
 @dataclass
@@ -433,6 +436,7 @@ def validate_optimisation(config: Config) -> None:
         ("dba", ("stride",), lambda v: v >= 1, "must be >= 1"),
         ("dba", ("long_edges", "iterations", "final_iterations"), lambda v: v >= 0, "must be >= 0"),
         ("dba", ("robust_scale", "max_fb_error", "fb_scale"), lambda v: v > 0, "must be positive"),
+        ("dba", ("mask_margin",), lambda v: v >= 0, "must be >= 0"),
         ("dba", ("min_overlap",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     ]
     for section, keys, ok, rule in rules:

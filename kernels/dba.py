@@ -20,7 +20,9 @@ thread per (edge, entry) loops over the edge's pixels, so the reduction is deter
 per-pixel product is stored. The weight of a pixel is its confidence ``conf`` (zero for invalid or
 moving pixels) times the Cauchy weight ``1 / (1 + |r|^2 / c^2)``, the iteratively reweighted form
 of that cost: a far outlier pulls with a force that falls as ``1 / |r|``, where a Huber weight
-would keep it at ``c``.
+would keep it at ``c``. A pixel with a confidence whose point falls behind the target camera has no
+residual and adds the cost of a residual of ``LOST_RESIDUAL`` times ``c``, so that a step cannot
+lower the cost by pushing hard pixels out of view.
 """
 
 import warp as wp
@@ -31,6 +33,8 @@ HESSIAN_ENTRIES = BLOCK * (BLOCK + 1) // 2
 """Entries of the upper triangle of an edge's 12x12 block, stored row by row."""
 ENTRIES = HESSIAN_ENTRIES + BLOCK + 1
 """Per edge: Hessian upper triangle, gradient, cost."""
+LOST_RESIDUAL = 10.0
+"""Cost of a pixel that left the target camera's front, as a residual norm in Cauchy scales."""
 MIN_DEPTH = 1.0e-3
 """A point nearer than this to the target camera (metres, along its axis) has no residual."""
 
@@ -131,7 +135,11 @@ def normal_equations_kernel(
         kind = 2
     total = wp.float64(0.0)
     for p in range(offsets[e], offsets[e + 1]):
-        if valid[p] == 0 or confidence[p] <= 0.0:
+        if confidence[p] <= 0.0:
+            continue
+        if valid[p] == 0:
+            if kind == 2:
+                total += wp.float64(confidence[p] * scale * scale * wp.log(1.0 + LOST_RESIDUAL * LOST_RESIDUAL))
             continue
         r = residual[p]
         s = wp.dot(r, r) / (scale * scale)

@@ -82,7 +82,8 @@ class NormalEquations:
     Attributes:
         H: [6N, 6N] float64 ``J^T W J``.
         g: [6N] float64 ``J^T W r``.
-        cost: ``sum conf c^2 log(1 + |r|^2 / c^2)``, the Cauchy cost, pixels^2.
+        cost: ``sum conf c^2 log(1 + |r|^2 / c^2)``, the Cauchy cost, pixels^2 (a pixel behind the
+            target camera counts as ``|r| = kernels.LOST_RESIDUAL * c``).
         pixels: pixels with a nonzero weight.
     """
 

@@ -7,7 +7,7 @@ consistency: a pixel ``p`` of keyframe ``i`` lands at ``q = p + f_ij(p)`` in key
 flows disagree. The correspondences are sampled on a grid one pixel in ``stride`` each way (the
 pixel at the centre of each ``stride`` x ``stride`` block, 1/8 of the resolution as in
 DROID-SLAM by default) and kept where ``i`` has depth, ``q`` lies inside ``j``, ``e`` is below
-``max_fb_error`` and neither end is on moving content; their confidence is ``1 / (1 + (e /
+``max_fb_error`` and neither end is on moving content (masks widened by ``dba.mask_margin``); their confidence is ``1 / (1 + (e /
 fb_scale)^2)``.
 """
 
@@ -56,6 +56,16 @@ def grid(height: int, width: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
     cols = np.arange(stride // 2, width, stride)
     v, u = np.meshgrid(rows, cols, indexing="ij")
     return v.ravel(), u.ravel()
+
+
+def widen(mask: np.ndarray | None, margin: int) -> np.ndarray | None:
+    """[H, W] bool: the pixels within ``margin`` pixels (Euclidean) of a pixel of ``mask``; None
+    for None."""
+    if mask is None or margin <= 0:
+        return mask
+    d = np.arange(-margin, margin + 1)
+    disc = (np.hypot(d[:, None], d[None, :]) <= margin).astype(np.uint8)
+    return cv2.dilate(mask.astype(np.uint8), disc) > 0
 
 
 def pair_flows(grey_i: np.ndarray, grey_j: np.ndarray, preset: str) -> tuple[np.ndarray, np.ndarray]:

@@ -16,7 +16,7 @@ import torch
 from d2gslam_warp.config import BundleConfig
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.tracking.dba import Correspondences
-from d2gslam_warp.tracking.flow import EdgePixels, edge_pixels, grey, grid, pair_flows
+from d2gslam_warp.tracking.flow import EdgePixels, edge_pixels, grey, grid, pair_flows, widen
 
 
 class KeyframeGraph:
@@ -24,12 +24,13 @@ class KeyframeGraph:
 
     def __init__(self, cfg: BundleConfig, intrinsics: Intrinsics, stride: int, flow_scale: float):
         """``stride``: sampling step at this resolution, pixels; ``flow_scale``: factor from 640x480
-        pixels to this resolution for the flow thresholds."""
+        pixels to this resolution for the flow thresholds and the mask margin."""
         self.cfg = cfg
         self.intrinsics = intrinsics
         self.stride = stride
         self.max_fb_error = cfg.max_fb_error * flow_scale
         self.fb_scale = cfg.fb_scale * flow_scale
+        self.mask_margin = round(cfg.mask_margin * flow_scale)
         self.grey: list[np.ndarray] = []
         self.depth: list[np.ndarray] = []
         self.moving: list[np.ndarray | None] = []
@@ -44,12 +45,13 @@ class KeyframeGraph:
         Args:
             rgb: [H, W, 3] uint8 colour image.
             depth: [H, W] float32 metres, 0 where invalid.
-            moving: [H, W] bool pixels left out (moving content), or None.
+            moving: [H, W] bool moving content, or None; its pixels and those within the mask
+                margin of them are left out.
             T_wc: [K + 1, 4, 4] float64 camera-to-world poses of every keyframe, this one last.
         """
         self.grey.append(grey(rgb))
         self.depth.append(depth)
-        self.moving.append(moving)
+        self.moving.append(widen(moving, self.mask_margin))
         new = len(self.grey) - 1
         m = self.cfg.min_overlap
         local = [k for k in range(max(0, new - self.cfg.window + 1), new) if self.overlap(new, k, T_wc) >= m]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+import d2gslam_warp.kernels.dba as kernels
 from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
 from d2gslam_warp.tracking.dba import Correspondences, bundle_adjust, chunks, normal_equations, pixel_jacobians
@@ -148,6 +149,21 @@ def test_normal_equations_equal_a_dense_reference(chunk_pixels):
     assert np.abs(eq.g.numpy() - g).max() < 1e-3 * np.abs(g).max()
     assert eq.cost == pytest.approx(cost, rel=1e-4)
     assert eq.pixels == int((cat["conf"] > 0).sum())
+
+
+def test_a_pixel_behind_the_target_camera_costs_a_lost_residual():
+    """The target camera turned half a turn about its y axis sees every point behind it: no pixel
+    is weighted, and each still costs the residual kernels.LOST_RESIDUAL * c, so an LM step cannot
+    lower the cost by pushing pixels out of view."""
+    edges = [(0, 1)]
+    T_wc, cat, offsets = random_graph(3, 2, edges, 40, noise_px=0.0)
+    T_wc[1] = T_wc[0] @ np.diag([-1.0, 1.0, -1.0, 1.0])
+    eq = normal_equations(torch.as_tensor(T_wc, dtype=torch.float32), correspondences(edges, cat, offsets), INTR,
+                          SCALE)
+    expected = float(cat["conf"].sum()) * SCALE ** 2 * np.log1p(kernels.LOST_RESIDUAL ** 2)
+    assert eq.pixels == 0
+    assert eq.cost == pytest.approx(expected, rel=1e-5)
+    assert float(eq.H.abs().max()) == 0.0 and float(eq.g.abs().max()) == 0.0
 
 
 def test_chunks_cover_every_edge_once_within_the_bound():

@@ -1,10 +1,11 @@
 """Flow correspondences against the projection of exact synthetic geometry through ground-truth poses."""
 
+import cv2
 import numpy as np
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.open import open_sequence
-from d2gslam_warp.tracking.flow import edge_pixels, grey, grid, pair_flows
+from d2gslam_warp.tracking.flow import edge_pixels, grey, grid, pair_flows, widen
 
 CONFIG = load_config(None, ["data.format=tum"])
 
@@ -44,3 +45,15 @@ def test_moving_pixels_and_pixels_without_depth_are_left_out(mover_synthetic):
     q = np.rint(got.target).astype(int)
     assert not fj.motion_mask_gt[q[:, 1], q[:, 0]].any()
     assert (u >= 16).all()
+
+
+def test_widened_mask_holds_the_pixels_within_the_margin():
+    """Against OpenCV's exact Euclidean distance transform: a pixel is in the widened mask exactly
+    when its distance to the nearest masked pixel is at most the margin."""
+    rng = np.random.default_rng(0)
+    mask = rng.random((40, 50)) < 0.01
+    distance = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    for margin in (1, 3, 6):
+        np.testing.assert_array_equal(widen(mask, margin), distance <= margin + 1e-4)
+    assert widen(None, 3) is None
+    np.testing.assert_array_equal(widen(mask, 0), mask)
