@@ -7,7 +7,8 @@ the final pass of ``dba`` (all keyframes, the first held fixed) runs twice: from
 ground-truth poses, where any motion is the error the flow leaves in the solution (its floor),
 and from the ground-truth poses moved by random twists (``--sigma-t`` metres and ``--sigma-r``
 radians per component, the first keyframe untouched). The first keyframe fixes the gauge at its
-ground truth, so the ATE (RMSE of camera centres) needs no alignment.
+ground truth, so the ATE (RMSE of camera centres) needs no alignment; the ATE after an SE(3)
+alignment, as the pipeline reports it over a run, is given too.
 
 Prints a table and writes JSON. Usage:
 ``python apps/eval_dba.py --data SEQ [--config configs/synthetic.yaml] [--set dba.stride=4] --out eval_dba.json``
@@ -25,6 +26,7 @@ from d2gslam_warp.config import load_config
 from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.eval.trajectory import align_trajectory
 from d2gslam_warp.geometry.se3 import se3_exp
 from d2gslam_warp.tracking.adjust import BundleAdjuster
 
@@ -32,6 +34,13 @@ from d2gslam_warp.tracking.adjust import BundleAdjuster
 def camera_rmse(T_a: torch.Tensor, T_b: torch.Tensor) -> float:
     """RMSE of the camera centres of two pose sets [K, 4, 4] (camera-to-world), metres."""
     return float(torch.sqrt(((T_a[:, :3, 3] - T_b[:, :3, 3]) ** 2).sum(1).mean()))
+
+
+def aligned_rmse(T_est: torch.Tensor, T_gt: torch.Tensor) -> float:
+    """:func:`camera_rmse` after the SE(3) alignment of the estimate onto the ground truth (as the
+    pipeline's ATE over a run)."""
+    aligned = align_trajectory(T_est.double().cpu().numpy(), T_gt.double().cpu().numpy(), "se3")[0]
+    return camera_rmse(torch.from_numpy(aligned), T_gt.double().cpu())
 
 
 def perturb(T_wc: torch.Tensor, sigma_t: float, sigma_r: float, seed: int) -> torch.Tensor:
@@ -79,6 +88,7 @@ def evaluate(args: argparse.Namespace) -> dict:
         solve_s = time.perf_counter() - t0
         T_out = adj.motion @ T_init
         rows.append({"start": name, "ate_before_m": camera_rmse(T_init, T_gt), "ate_after_m": camera_rmse(T_out, T_gt),
+                     "ate_after_se3_m": aligned_rmse(T_out, T_gt),
                      "iterations": adj.report.iterations if adj.report else 0,
                      "accepted": adj.report.accepted if adj.report else 0, "solve_s": solve_s})
     corr, pairs = adjuster.graph.correspondences(list(range(len(picks))), torch.device(args.device))
@@ -92,9 +102,11 @@ def print_table(result: dict) -> None:
     w, h = result["size"]
     print(f"{w}x{h}: {result['keyframes']} keyframes, {result['edges']} edges, "
           f"{result['correspondences']} correspondences (graph built in {result['graph_s']:.1f} s)")
-    print(f"{'start':14s} {'ATE before cm':>14s} {'ATE after cm':>13s} {'iterations':>10s} {'solve s':>8s}")
+    print(f"{'start':14s} {'ATE before cm':>14s} {'ATE after cm':>13s} {'aligned cm':>10s} {'iterations':>10s} "
+          f"{'solve s':>8s}")
     for r in result["runs"]:
         print(f"{r['start']:14s} {100 * r['ate_before_m']:14.3f} {100 * r['ate_after_m']:13.3f} "
+              f"{100 * r['ate_after_se3_m']:10.3f} "
               f"{r['iterations']:10d} {r['solve_s']:8.2f}")
 
 

@@ -87,8 +87,9 @@ class BundleConfig:
     """Dense bundle adjustment of the keyframe poses (paper Sec. 3.D, third stage; tracking/dba.py)."""
 
     enabled: bool = doc("Adjust a window of keyframes after each new keyframe, and all of them at the end of the "
-                        "run (off until measured against render-based tracking alone: on the synthetic sequences "
-                        "DIS flow overestimates the image motion by about 5 %).", False)
+                        "run (off until measured in the full pipeline at 640x480: below 320x240 the DIS flow's "
+                        "error of a few tenths of a pixel leaves more pose error than render-based tracking; "
+                        "see README, Dense bundle adjustment).", False)
     window: int = doc("Keyframes in the local window: the new one and the ones before it; the oldest is held "
                       "fixed.", 6)
     long_edges: int = doc("Older keyframes outside the window joined to the new one, held fixed, when their "
