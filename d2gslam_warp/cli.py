@@ -8,6 +8,7 @@ import argparse
 import json
 import logging
 import sys
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -99,6 +100,19 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    from d2gslam_warp.view.server import open_viewer
+
+    server, viewer = open_viewer(args.run, args.data, args.host, args.port, args.device, args.points, args.fps)
+    print(f"viewer of {args.run} at http://{args.host}:{server.get_port()} (Ctrl-C stops it)", flush=True)
+    try:
+        threading.Event().wait()
+    finally:
+        viewer.close()
+        server.stop()
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from d2gslam_warp.config import load_config
     from d2gslam_warp.data.synthetic import generate_synthetic
@@ -176,6 +190,16 @@ def build_parser() -> Parser:
     ren.add_argument("--device", default="cpu")
     ren.add_argument("--quiet", action="store_true", help="no progress lines")
     ren.set_defaults(func=cmd_render)
+
+    view = sub.add_parser("view", help="browse a run directory in a web browser (viser)")
+    view.add_argument("run", help="run directory written by 'd2gslam run'")
+    view.add_argument("--data", help="the run's input folder: frame images and the ground-truth trajectory")
+    view.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0 exposes the viewer)")
+    view.add_argument("--port", type=int, default=8080)
+    view.add_argument("--points", action="store_true", help="draw Gaussians as points instead of splats")
+    view.add_argument("--fps", type=float, default=10.0, help="frames per second while playing")
+    view.add_argument("--device", default="cpu", help="where the dynamic map is sliced")
+    view.set_defaults(func=cmd_view)
 
     demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
     demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")

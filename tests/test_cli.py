@@ -236,3 +236,13 @@ def test_demo_too_short_for_ate(tmp_path):
     result = d2gslam("demo", "--out", tmp_path / "demo", "--frames", "2")
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("no ATE: it needs at least 3 frames, 0 tracking failures; keyframe renders: PSNR")
+
+
+@pytest.mark.parametrize("extra, needle", [([], "run directory not found"), (["--port", "99999"], "--port"),
+                                           (["--device", "cuda:99"], "cuda:99")])
+def test_view_names_bad_input(tmp_path, extra, needle):
+    run = tmp_path / "run"
+    if extra:
+        run.mkdir()
+    result = d2gslam("view", run, *extra)
+    assert_one_line_error(result, needle)

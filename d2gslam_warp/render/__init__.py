@@ -9,7 +9,8 @@ import torch
 from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, RasterSettings, StaticActivation
 from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background, detached
 
-__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "render", "detached", "slice_dynamic"]
+__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "activate_static", "render", "detached",
+           "slice_dynamic"]
 
 
 def check_tensor(name: str, t: torch.Tensor, shape: tuple, device: torch.device) -> None:
@@ -37,6 +38,14 @@ STATIC_SHAPES = {"means": (3,), "log_scales": (3,), "quats": (4,), "opacity_logi
 DYNAMIC_SHAPES = {"means": (4,), "log_scales": (4,), "rotors_left": (4,), "rotors_right": (4,),
                   "opacity_logits": (), "colors": (3,)}
 """Trailing shape of each DynamicGaussians field, in field order."""
+
+
+def activate_static(static: StaticGaussians) -> tuple[torch.Tensor, torch.Tensor]:
+    """World covariances [N, 3, 3] metres^2 and opacities [N] of static Gaussians, differentiable
+    (``R S S^T R^T`` with ``S = diag(exp(log_scales))``; ``sigmoid(opacity_logits)``)."""
+    check_gaussians("static", static, STATIC_SHAPES, static.means.device)
+    return StaticActivation.apply(static.log_scales.contiguous(), static.quats.contiguous(),
+                                  static.opacity_logits.contiguous())
 
 
 def slice_dynamic(dynamic: DynamicGaussians, time: float,
@@ -82,8 +91,7 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
     parts = []
     if static is not None:
         check_gaussians("static", static, STATIC_SHAPES, device)
-        covs, opacities = StaticActivation.apply(static.log_scales.contiguous(), static.quats.contiguous(),
-                                                 static.opacity_logits.contiguous())
+        covs, opacities = activate_static(static)
         parts.append((static.means.contiguous(), covs, opacities, static.colors.contiguous()))
     if dynamic is not None:
         means, covs, opacities = slice_dynamic(dynamic, time, device)

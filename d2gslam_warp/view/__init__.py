@@ -1,0 +1,1 @@
+"""The browser viewer of a run directory: its content (content.py) and the viser server (server.py)."""
