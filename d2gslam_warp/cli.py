@@ -100,6 +100,17 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_mesh(args: argparse.Namespace) -> int:
+    from d2gslam_warp.tsdf import mesh_run
+
+    scores = mesh_run(args.run, args.data, args.voxel, args.depth_max, args.samples, args.device,
+                      progress=not args.quiet)
+    print(f"wrote {Path(args.run) / 'mesh.ply'}")
+    if scores:
+        print(json.dumps(scores, indent=2))
+    return 0
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from d2gslam_warp.view.server import open_viewer
 
@@ -190,6 +201,16 @@ def build_parser() -> Parser:
     ren.add_argument("--device", default="cpu")
     ren.add_argument("--quiet", action="store_true", help="no progress lines")
     ren.set_defaults(func=cmd_render)
+
+    mesh = sub.add_parser("mesh", help="TSDF mesh of a run's static map (OUT/mesh.ply), scored against a ground-truth mesh")
+    mesh.add_argument("--run", required=True, help="run directory written by 'd2gslam run'")
+    mesh.add_argument("--data", help="the run's input folder with mesh.ply (synthetic sequences): score the mesh")
+    mesh.add_argument("--voxel", type=float, default=0.02, help="TSDF voxel size, metres")
+    mesh.add_argument("--depth-max", type=float, default=5.0, help="fuse rendered depth up to this, metres")
+    mesh.add_argument("--samples", type=int, default=200000, help="points sampled on each mesh for the scores")
+    mesh.add_argument("--device", default="cpu", help="where the static map is rendered")
+    mesh.add_argument("--quiet", action="store_true", help="no progress lines")
+    mesh.set_defaults(func=cmd_mesh)
 
     view = sub.add_parser("view", help="browse a run directory in a web browser (viser)")
     view.add_argument("run", help="run directory written by 'd2gslam run'")

@@ -119,6 +119,25 @@ def match_trajectories(t_est: np.ndarray, T_est: np.ndarray, t_gt: np.ndarray, T
     return np.asarray(T_est, np.float64)[idx_est], np.asarray(T_gt, np.float64)[idx_gt]
 
 
+def gt_to_run_frame(t_gt: np.ndarray, T_gt: np.ndarray, t_run: np.ndarray, T_run: np.ndarray,
+                    max_dt: float = 0.02) -> np.ndarray:
+    """[4, 4] float64 rigid transform from the ground truth's world into a run's world (frame 0's
+    camera): the SE(3) alignment of the matched ground-truth camera centres onto the run's.
+
+    Args:
+        t_gt, T_gt: [M] seconds and [M, 4, 4] float64 camera-to-world ground truth.
+        t_run, T_run: [N] seconds and [N, 4, 4] float64 camera-to-world estimate of the run.
+
+    Raises:
+        InputError: fewer than 3 timestamps match within ``max_dt``.
+    """
+    gt_m, run_m = match_trajectories(t_gt, T_gt, t_run, T_run, max_dt, 3, ("groundtruth.txt", "trajectory.txt"))
+    _, R, t, _ = align_trajectory(gt_m, run_m, "se3")
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = R, t
+    return out
+
+
 def _min_frames(alignment: str) -> int:
     """Fewest matched frames for an alignment: 3 points fix a rigid or similarity transform."""
     return 1 if alignment == "none" else 3

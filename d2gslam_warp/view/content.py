@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from d2gslam_warp.errors import InputError
-from d2gslam_warp.eval.trajectory import align_trajectory, match_trajectories
+from d2gslam_warp.eval.trajectory import gt_to_run_frame
 from d2gslam_warp.geometry.rotation import matrix_to_quat
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 from d2gslam_warp.render import DynamicGaussians, StaticGaussians, activate_static, slice_dynamic
@@ -96,20 +96,16 @@ def path_segments(T_wc: np.ndarray) -> np.ndarray:
 
 def gt_in_run_frame(t_gt: np.ndarray, T_gt: np.ndarray, t_run: np.ndarray, T_run: np.ndarray,
                     max_dt: float = 0.02) -> np.ndarray:
-    """Ground-truth poses [M, 4, 4] moved into the run's world frame (frame 0's camera) by the SE(3)
-    alignment of the matched ground truth onto the estimate, kept within the run's time span.
+    """Ground-truth poses [M, 4, 4] moved into the run's world frame (``eval.trajectory.gt_to_run_frame``),
+    kept within the run's time span.
 
     Args:
         t_gt, T_gt: [M] seconds and [M, 4, 4] float64 camera-to-world ground truth.
         t_run, T_run: [N] seconds and [N, 4, 4] float64 camera-to-world estimate of the run.
     """
-    gt_m, run_m = match_trajectories(t_gt, T_gt, t_run, T_run, max_dt, 3, ("groundtruth.txt", "trajectory.txt"))
-    _, R, t, _ = align_trajectory(gt_m, run_m, "se3")
+    T_run_gt = gt_to_run_frame(t_gt, T_gt, t_run, T_run, max_dt)
     span = (t_gt >= t_run.min() - max_dt) & (t_gt <= t_run.max() + max_dt)
-    out = np.array(T_gt[span], dtype=np.float64)
-    out[:, :3, :3] = R @ out[:, :3, :3]
-    out[:, :3, 3] = out[:, :3, 3] @ R.T + t
-    return out
+    return T_run_gt[None] @ np.asarray(T_gt[span], dtype=np.float64)
 
 
 @dataclass

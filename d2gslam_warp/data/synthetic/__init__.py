@@ -28,6 +28,8 @@ Output folder (written to a temporary sibling and renamed when complete):
   (camera-to-world) at every frame timestamp.
 * ``intrinsics.json``: ``fx fy cx cy width height distortion``.
 * ``generator.json``: the generation parameters (mode, seed, size, frames, noise options, ...).
+* ``mesh.ply`` (synthetic only): the static room as a triangle mesh (ASCII PLY, world frame of
+  ``groundtruth.txt``, metres), the reference of ``d2gslam mesh --gt``.
 * ``objects.json``: ``frames`` (N), ``timestamps`` ([N] seconds), ``room`` (``{"min": [3],
   "max": [3]}`` world corners of the room box in metres, or null for insert) and ``objects``, a
   list with, per mover: ``id`` (1-based), ``name``, ``shape`` (``"sphere"`` or ``"box"``),

@@ -98,6 +98,24 @@ def objects_document(movers: tuple[Mover, ...], timestamps: np.ndarray,
             "room": room_doc, "objects": objects}
 
 
+BOX_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                      [3, 7, 6], [3, 6, 2], [0, 4, 7], [0, 7, 3], [1, 2, 6], [1, 6, 5]])
+"""Triangles of an axis-aligned box (two per face) over its corners, numbered around each z level:
+(x, y) = (lo, lo), (hi, lo), (hi, hi), (lo, hi) at z = lo (0-3), then the same at z = hi (4-7)."""
+
+
+def box_mesh_ply(lo: np.ndarray, hi: np.ndarray) -> str:
+    """ASCII PLY text of the box ``[lo, hi]`` (metres): 8 vertices, the 12 triangles of BOX_FACES."""
+    vertices = []
+    for z in (lo[2], hi[2]):
+        vertices += [(lo[0], lo[1], z), (hi[0], lo[1], z), (hi[0], hi[1], z), (lo[0], hi[1], z)]
+    header = ["ply", "format ascii 1.0", "comment the static room of the synthetic scene, world frame, metres",
+              f"element vertex {len(vertices)}", "property float x", "property float y", "property float z",
+              f"element face {len(BOX_FACES)}", "property list uchar int vertex_indices", "end_header"]
+    body = [f"{x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices] + [f"3 {a} {b} {c}" for a, b, c in BOX_FACES]
+    return "\n".join(header + body) + "\n"
+
+
 class TumFolderWriter:
     """Writes frames into a folder, then the lists and metadata.
 
@@ -127,7 +145,7 @@ class TumFolderWriter:
         self.timestamps.append(timestamp)
 
     def finish(self, T_wc: np.ndarray, intrinsics: Intrinsics, objects: dict, generator: dict) -> None:
-        """Write the lists, ``groundtruth.txt`` and the three JSON files.
+        """Write the lists, ``groundtruth.txt``, the three JSON files and ``mesh.ply`` (the static room).
 
         Args:
             T_wc: [N, 4, 4] float64 camera-to-world pose of every added frame.
@@ -144,3 +162,6 @@ class TumFolderWriter:
         write_text_atomic(self.root / "intrinsics.json", intrinsics_json(intrinsics))
         write_text_atomic(self.root / "generator.json", json.dumps(generator, indent=1) + "\n")
         write_text_atomic(self.root / "objects.json", json.dumps(objects) + "\n")
+        if objects.get("room"):
+            room = objects["room"]
+            write_text_atomic(self.root / "mesh.ply", box_mesh_ply(np.asarray(room["min"]), np.asarray(room["max"])))

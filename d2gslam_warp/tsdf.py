@@ -1,0 +1,139 @@
+"""``d2gslam mesh``: a triangle mesh of a run's static map by TSDF fusion of its rendered depth.
+
+Every frame of the run is rendered from the static Gaussians alone at its estimated pose
+(``replay.load_run``); the expected depth of pixels whose alpha reaches ``MIN_ALPHA`` and the
+rendered colour are fused into an Open3D ``VoxelBlockGrid`` (truncated signed distance, weight,
+colour; on the CPU), and marching cubes extracts the mesh, in the run's world frame (frame 0's
+camera), metres. Written to ``OUT/mesh.ply`` (binary PLY with vertex colours and normals).
+"""
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.progress import track
+from d2gslam_warp.render import Camera, render
+from d2gslam_warp.replay import RunMaps
+
+MIN_ALPHA = 0.5
+"""A rendered pixel's depth is fused only where the static map covers it at least this much."""
+BLOCK_RESOLUTION = 8
+"""Voxels per side of a voxel block."""
+
+
+def rendered_views(maps: RunMaps, device: str, progress: bool):
+    """Yield ``(T_cw, depth, color)`` of every frame: [4, 4] float64 world-to-camera, [H, W]
+    float32 metres (0 where the static map covers less than MIN_ALPHA), [H, W, 3] float32 in [0, 1]."""
+    k = maps.intrinsics
+    for i in track(range(len(maps.poses_wc)), len(maps.poses_wc), "fusing rendered depth", enabled=progress):
+        T_cw = se3_inverse(torch.as_tensor(maps.poses_wc[i], dtype=torch.float32, device=device))
+        with torch.no_grad():
+            out = render(Camera(T_cw, k.fx, k.fy, k.cx, k.cy, k.width, k.height), maps.static)
+        depth = torch.where(out.alpha >= MIN_ALPHA, out.expected_depth(), torch.zeros_like(out.depth))
+        yield (np.linalg.inv(maps.poses_wc[i]), depth.cpu().numpy().astype(np.float32),
+               out.color.clamp(0, 1).cpu().numpy().astype(np.float32))
+
+
+def fuse_static_map(maps: RunMaps, voxel: float, depth_max: float, device: str = "cpu", progress: bool = True):
+    """The static map's mesh (``open3d.t.geometry.TriangleMesh``); see the module docstring.
+
+    Args:
+        voxel: TSDF voxel size, metres (the truncation is 4 voxels).
+        depth_max: rendered depth beyond this is not fused, metres.
+    """
+    import open3d as o3d
+
+    if not voxel > 0:
+        raise InputError(f"--voxel: must be positive, got {voxel}")
+    if not depth_max > 0:
+        raise InputError(f"--depth-max: must be positive, got {depth_max}")
+    cpu = o3d.core.Device("CPU:0")
+    grid = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight", "color"), attr_dtypes=(o3d.core.float32, o3d.core.float32, o3d.core.float32),
+        attr_channels=((1), (1), (3)), voxel_size=voxel, block_resolution=BLOCK_RESOLUTION, block_count=50000,
+        device=cpu)
+    k = maps.intrinsics
+    K = o3d.core.Tensor(np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]]))
+    for T_cw, depth, color in rendered_views(maps, device, progress):
+        if not (depth > 0).any():
+            continue
+        depth_image = o3d.t.geometry.Image(o3d.core.Tensor(depth))
+        extrinsic = o3d.core.Tensor(T_cw)
+        blocks = grid.compute_unique_block_coordinates(depth_image, K, extrinsic, 1.0, depth_max, 4.0)
+        grid.integrate(blocks, depth_image, o3d.t.geometry.Image(o3d.core.Tensor(color)), K, K, extrinsic, 1.0,
+                       depth_max, 4.0)
+    return grid.extract_triangle_mesh(weight_threshold=1.0)
+
+
+def write_mesh(path: str | os.PathLike, mesh) -> None:
+    """Write an ``open3d.t.geometry.TriangleMesh`` as binary PLY, atomically (temporary file, rename)."""
+    import open3d as o3d
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp.ply")
+    if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):
+        raise InputError(f"{path}: could not write the mesh")
+    os.replace(tmp, path)
+
+
+def read_mesh_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices [V, 3] float64 and triangles [T, 3] int64 of a mesh file (PLY, OBJ, ...)."""
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    vertices, triangles = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    if len(triangles) == 0:
+        raise InputError(f"{path}: no triangles (unreadable or empty mesh)")
+    return vertices, triangles
+
+
+def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, voxel: float, depth_max: float,
+             samples: int, device: str = "cpu", progress: bool = True) -> dict:
+    """Write ``OUT/mesh.ply``; with the input folder holding ``mesh.ply`` (the synthetic generator's
+    static room) and ``groundtruth.txt``, also score it (``eval/mesh.py``) into ``OUT/mesh_metrics.json``
+    and return the scores (else an empty dict). The ground-truth mesh is moved into the run's frame
+    through the first frame, whose estimated pose defines that frame: ``T_run_gt = T_wc_run[0]
+    inverse(T_wc_gt[0])`` (an SE(3) fit of the trajectories, as for the ATE, leaves the rotation about
+    a short, nearly straight path poorly fixed)."""
+    from d2gslam_warp.device import check_device
+    from d2gslam_warp.eval.mesh import depth_l1, sample_points, surface_metrics
+    from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic
+    from d2gslam_warp.replay import load_run
+
+    check_device(device, "--device")
+    if samples < 1:
+        raise InputError(f"--samples: must be >= 1, got {samples}")
+    gt_mesh = None
+    if data_dir is not None:
+        data = Path(data_dir)
+        for name in ("mesh.ply", "groundtruth.txt"):
+            if not (data / name).is_file():
+                raise InputError(f"--data {data}: no {name} (a ground-truth mesh comes with 'd2gslam generate "
+                                 "synthetic' sequences)")
+        gt_mesh = read_mesh_arrays(data / "mesh.ply")
+    maps = load_run(run_dir, device)
+    mesh = fuse_static_map(maps, voxel, depth_max, device, progress)
+    out = Path(run_dir)
+    write_mesh(out / "mesh.ply", mesh)
+    if gt_mesh is None:
+        return {}
+    t_gt, T_gt = read_tum_trajectory(Path(data_dir) / "groundtruth.txt")
+    first = np.nonzero(np.abs(t_gt - maps.timestamps[0]) < 0.02)[0]
+    if len(first) == 0:
+        raise InputError(f"{Path(data_dir) / 'groundtruth.txt'}: no pose within 0.02 s of the run's first frame")
+    T_run_gt = maps.poses_wc[0] @ np.linalg.inv(T_gt[first[np.argmin(np.abs(t_gt[first] - maps.timestamps[0]))]])
+    gt_vertices = gt_mesh[0] @ T_run_gt[:3, :3].T + T_run_gt[:3, 3]
+    rec = (mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy().astype(np.int64))
+    if len(rec[1]) == 0:
+        raise InputError(f"{out}: the static map gave an empty mesh (nothing rendered within --depth-max)")
+    scores = surface_metrics(sample_points(*rec, samples), sample_points(gt_vertices, gt_mesh[1], samples))
+    scores["depth_l1_m"] = depth_l1(rec, (gt_vertices, gt_mesh[1]), maps.poses_wc, maps.intrinsics)
+    scores.update({"voxel_m": voxel, "samples": samples, "vertices": int(len(rec[0])),
+                   "triangles": int(len(rec[1]))})
+    write_text_atomic(out / "mesh_metrics.json", json.dumps(scores, indent=2) + "\n")
+    return scores
