@@ -75,7 +75,8 @@ class FrameRecord:
     Attributes:
         timestamp: rgb timestamp in seconds.
         rgb_path: colour image (8-bit, 3 channels).
-        depth_path: depth image (16-bit, ``value / depth_scale`` metres, 0 invalid).
+        depth_path: depth image (16-bit, ``value / depth_scale`` metres, 0 invalid; or 32-bit float
+            metres, NaN / inf / <= 0 invalid).
         mask_path: optional motion mask (8-bit, non-zero = moving).
         T_wc_gt: optional [4, 4] ground-truth camera-to-world pose at ``timestamp``.
     """
@@ -205,16 +206,23 @@ def read_rgb(path: Path) -> np.ndarray:
 
 
 def read_depth(path: Path, depth_scale: float) -> np.ndarray:
-    """[H, W] float32 metres of a 16-bit single-channel depth image (0 = invalid)."""
+    """[H, W] float32 metres of a single-channel depth image, 0 where invalid.
+
+    A 16-bit image holds ``metres * depth_scale`` (0 = invalid, the TUM convention); a 32-bit
+    float image (TIFF, EXR, as simulators write) holds metres, with NaN, infinities and values
+    <= 0 taken as invalid.
+    """
     if not path.is_file():
         raise InputError(f"{path}: depth file not found")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise InputError(f"{path}: not a readable image")
-    if img.dtype != np.uint16 or img.ndim != 2:
+    if img.dtype not in (np.uint16, np.float32) or img.ndim != 2:
         channels = 1 if img.ndim == 2 else img.shape[2]
-        raise InputError(f"{path}: depth must be a 16-bit single-channel image, got {img.dtype} "
-                         f"with {channels} channel(s)")
+        raise InputError(f"{path}: depth must be a 16-bit (or 32-bit float, metres) single-channel image, got "
+                         f"{img.dtype} with {channels} channel(s)")
+    if img.dtype == np.float32:
+        return np.where(np.isfinite(img) & (img > 0), img, np.float32(0.0)).astype(np.float32)
     return img.astype(np.float32) / np.float32(depth_scale)
 
 

@@ -109,3 +109,27 @@ def test_hand_made_folder_values(make_tum_folder):
         np.testing.assert_allclose(frame.depth, 1.0 + 0.1 * k, atol=1e-4)
         # gt: x = 0.0025 * (120 (t - 1)) = 0.01 k at t = 1 + k/30
         np.testing.assert_allclose(frame.T_wc_gt[:3, 3], [0.01 * k, 0, 0], atol=1e-6)
+
+
+def test_float_depth_is_metres_with_nan_inf_and_negatives_invalid(tmp_path):
+    from d2gslam_warp.data.frame import read_depth
+
+    depth = np.full((6, 8), 1.25, np.float32)
+    depth[0, 0], depth[1, 1], depth[2, 2], depth[3, 3], depth[4, 4] = np.nan, np.inf, -np.inf, -0.5, 0.0
+    path = tmp_path / "d.tiff"
+    assert cv2.imwrite(str(path), depth)
+    got = read_depth(path, depth_scale=5000.0)
+    assert got.dtype == np.float32
+    invalid = np.zeros(depth.shape, bool)
+    invalid[[0, 1, 2, 3, 4], [0, 1, 2, 3, 4]] = True
+    np.testing.assert_array_equal(got[invalid], 0.0)
+    np.testing.assert_array_equal(got[~invalid], 1.25)
+
+
+def test_other_depth_types_are_named(tmp_path):
+    from d2gslam_warp.data.frame import read_depth
+
+    path = tmp_path / "d.png"
+    cv2.imwrite(str(path), np.zeros((6, 8), np.uint8))
+    with pytest.raises(InputError, match="16-bit .*uint8"):
+        read_depth(path, 5000.0)
