@@ -67,6 +67,9 @@ class TrackingConfig:
     patience: int = doc("Stop after this many steps in a row without improvement (Adam's momentum makes the loss "
                         "oscillate for several steps before it settles; 10 stopped 1 in 3 test perturbations early).",
                         20)
+    max_loss_ratio: float = doc("A frame's tracking fails (the frame keeps its constant-velocity prediction, is "
+                                "flagged in metrics.json and maps nothing) when its final loss exceeds this many "
+                                "times the median final loss of the last 10 tracked frames (0: never).", 10.0)
     lambda_color: float = doc("Weight lambda_c^t of the colour L1 term.", 0.9)
     lambda_depth: float = doc("Weight lambda_d^t of the depth L1 term.", 0.1)
     min_alpha: float = doc("Pixels count only where the rendered alpha exceeds this.", 0.95)
@@ -438,6 +441,7 @@ def validate_optimisation(config: Config) -> None:
         ("dba", ("long_edges", "iterations", "final_iterations"), lambda v: v >= 0, "must be >= 0"),
         ("dba", ("robust_scale", "max_fb_error", "fb_scale"), lambda v: v > 0, "must be positive"),
         ("dba", ("mask_margin",), lambda v: v >= 0, "must be >= 0"),
+        ("tracking", ("max_loss_ratio",), lambda v: v == 0 or v > 1, "must be 0 (off) or > 1"),
         ("dba", ("min_overlap",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     ]
     for section, keys, ok, rule in rules:

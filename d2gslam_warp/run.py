@@ -184,6 +184,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
                "dynamic_gaussians": reports[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
+               "tracking_failure_frames": failures,
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
                "frames_with_motion": sum(bool(m.any()) for m in masks),

@@ -17,6 +17,7 @@ whose mask holds anything then updates the dynamic map of 4D Gaussians
 """
 
 import math
+import statistics
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -46,6 +47,9 @@ from d2gslam_warp.tracking.adjust import Adjustment, BundleAdjuster
 from d2gslam_warp.tracking.joint import refine_with_dynamic
 from d2gslam_warp.tracking.track import TrackingResult, track
 
+LOSS_HISTORY = 10
+"""Tracked frames whose final losses set the divergence threshold (``tracking.max_loss_ratio``)."""
+
 
 @dataclass
 class FrameReport:
@@ -62,8 +66,9 @@ class FrameReport:
         separation_stages: milliseconds of each separation stage that ran (``motion_mask``'s clock).
         tracking_iterations: pose optimisation steps.
         tracking_loss: final tracking loss (nan for frame 0).
-        tracking_failed: no pixel of the frame could be compared with the map (or the loss was not
-            finite); the pose is then held at the previous frame's and the frame is not mapped.
+        tracking_failed: tracking diverged (:meth:`StaticSlam.diverged`: no pixel compared, a non-finite
+            loss, or a loss far above the recent ones); the pose is then the constant-velocity
+            prediction and the frame is not mapped.
         gaussians: static map size after the frame.
         dynamic_gaussians: dynamic map size after the frame.
         dynamic_update: what the frame did to the dynamic map (None: nothing moved or dynamic
@@ -115,6 +120,16 @@ class StaticSlam:
         self.frame_indices: list[int] = []
         self.adjustments: list[Adjustment] = []
         """The local adjustment of every keyframe's window, in order."""
+        self.track_losses: deque[float] = deque(maxlen=LOSS_HISTORY)
+        """Final tracking losses of the last frames that tracked."""
+
+    def diverged(self, pixels: int, loss: float) -> bool:
+        """Whether a frame's tracking failed: nothing compared, a non-finite loss, or a loss beyond
+        ``tracking.max_loss_ratio`` times the median of the recent ones (at least 3 known)."""
+        if pixels == 0 or not math.isfinite(loss):
+            return True
+        ratio = self.config.tracking.max_loss_ratio
+        return ratio > 0 and len(self.track_losses) >= 3 and loss > ratio * statistics.median(self.track_losses)
 
     def process(self, obs: Observation) -> FrameReport:
         """Track and map one frame; returns its pose and statistics."""
@@ -139,9 +154,11 @@ class StaticSlam:
             static_pixels = ~mask.dynamic if mask.masked else None
             result = track(self.map, obs, T_cw_pred, self.config.tracking, static_pixels)
             T_cw, iterations, loss = result.T_cw, result.iterations, result.loss
-            failed = result.pixels == 0 or not math.isfinite(loss)
+            failed = self.diverged(result.pixels, loss)
             if failed:
-                T_cw = se3_inverse(self.poses_wc[-1])
+                T_cw = T_cw_pred
+            else:
+                self.track_losses.append(loss)
             synchronize(self.device)
             t_track = time.perf_counter()
             clock.restart()

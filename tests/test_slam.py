@@ -1,6 +1,7 @@
 """The whole static pipeline with its default settings on a 64x48 synthetic sequence."""
 
 import pytest
+import torch
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.run import run
@@ -40,3 +41,29 @@ def test_map_size_stays_within_max_gaussians(static_synthetic, tmp_path):
     metrics = run(config, static_synthetic, tmp_path / "out")
     assert metrics["keyframes"] == 5
     assert 0 < metrics["gaussians_max"] <= 400
+
+
+def test_a_garbage_frame_is_flagged_keeps_its_prediction_and_the_run_goes_on(static_synthetic, tmp_path):
+    """Frame 5 replaced by noise (random colour, a flat 0.2 m depth): its loss jumps far above the
+    recent ones, so it is flagged and keeps the constant-velocity prediction from frames 3 and 4."""
+    import shutil
+
+    import cv2
+    import numpy as np
+
+    from d2gslam_warp.geometry.motion import predict_next_pose
+    from d2gslam_warp.io.trajectory import read_tum_trajectory
+
+    data = tmp_path / "seq"
+    shutil.copytree(static_synthetic, data)
+    stamp = sorted((data / "rgb").iterdir())[5].name
+    rng = np.random.default_rng(0)
+    cv2.imwrite(str(data / "rgb" / stamp), rng.integers(0, 256, (48, 64, 3), dtype=np.uint8))
+    cv2.imwrite(str(data / "depth" / stamp), np.full((48, 64), 1000, np.uint16))
+    config = load_config(None, ["run.progress=false", "data.max_frames=8", "tracking.iterations=30",
+                                "mapping.iterations=30"])
+    metrics = run(config, data, tmp_path / "out")
+    assert metrics["tracking_failure_frames"] == [5] and metrics["frames"] == 8
+    _, T_wc = read_tum_trajectory(tmp_path / "out" / "trajectory.txt")
+    expected = predict_next_pose([torch.as_tensor(T_wc[3]), torch.as_tensor(T_wc[4])]).numpy()
+    np.testing.assert_allclose(T_wc[5], expected, atol=1e-5)
