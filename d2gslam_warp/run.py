@@ -44,6 +44,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import render
 from d2gslam_warp.slam import FrameReport, StaticSlam
+from d2gslam_warp.timing import peak_memory
 from d2gslam_warp.tracking.adjust import Adjustment
 
 
@@ -197,6 +198,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     metrics.update(reconstruction_quality(slam, sequence, poses_wc, masks, config.run.progress))
     metrics["dba"] = bundle_adjustment_summary(slam, final, final_ms)
     metrics["timings"] = timing_summary(reports)
+    metrics["memory"] = peak_memory(torch.device(config.run.device))
     (out / "map").mkdir(parents=True, exist_ok=True)
     (out / "masks").mkdir()
     for timestamp, mask in zip(sequence.timestamps, masks):

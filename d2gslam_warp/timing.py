@@ -32,3 +32,13 @@ class StageClock:
         now = time.perf_counter()
         self.ms[name] = self.ms.get(name, 0.0) + (now - self.last) * 1e3
         self.last = now
+
+
+def peak_memory(device: torch.device) -> dict[str, float | None]:
+    """Peak resident memory of this process and, on a CUDA device, peak memory torch allocated
+    there, MiB (``gpu_peak_mib`` None on the CPU)."""
+    import resource
+
+    rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    gpu = torch.cuda.max_memory_allocated(device) / 2 ** 20 if device.type == "cuda" else None
+    return {"ram_peak_mib": rss_kib / 1024.0, "gpu_peak_mib": gpu}
