@@ -86,7 +86,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from d2gslam_warp.run import run
 
     config = load_config(args.config, run_overrides(args))
-    summary = run(config, args.data, args.out)
+    summary = run(config, args.data, args.out, resume=args.resume)
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -186,6 +186,8 @@ def build_parser() -> Parser:
     run.add_argument("--max-frames", type=int, help="shortcut for --set data.max_frames=...")
     run.add_argument("--stride", type=int, help="shortcut for --set data.stride=...")
     run.add_argument("--scale", type=float, help="shortcut for --set data.scale=...")
+    run.add_argument("--resume", action="store_true",
+                     help="continue an interrupted run from OUT/checkpoint (same --config and --set options)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config key, e.g. --set data.max_dt=0.03 (repeatable, applied last)")
     run.set_defaults(func=cmd_run)

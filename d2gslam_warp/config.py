@@ -263,6 +263,8 @@ class RunConfig:
     device: str = doc("Compute device: 'cpu', 'cuda' or 'cuda:N'.", "cpu")
     progress: bool = doc("Show progress lines on stderr.", True)
     seed: int = doc("Seed of every random choice (pixel subsampling, keyframe sampling).", 0)
+    checkpoint_every: int = doc("Save the run's state to OUT/checkpoint every this many frames, for --resume "
+                                "after an interruption (0: never); the finished run removes it.", 10)
 
 
 @dataclass
@@ -441,6 +443,7 @@ def validate_optimisation(config: Config) -> None:
         ("dba", ("long_edges", "iterations", "final_iterations"), lambda v: v >= 0, "must be >= 0"),
         ("dba", ("robust_scale", "max_fb_error", "fb_scale"), lambda v: v > 0, "must be positive"),
         ("dba", ("mask_margin",), lambda v: v >= 0, "must be >= 0"),
+        ("run", ("checkpoint_every",), lambda v: v >= 0, "must be >= 0"),
         ("tracking", ("max_loss_ratio",), lambda v: v == 0 or v > 1, "must be 0 (off) or > 1"),
         ("dba", ("min_overlap",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
     ]

@@ -17,7 +17,9 @@ was empty):
   the frames the second tracking stage ran on (``joint_tracking_frames``) and its median steps.
 """
 
+import dataclasses
 import json
+import shutil
 import statistics
 import time
 from pathlib import Path
@@ -35,6 +37,7 @@ from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
 from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.io.checkpoint import CHECKPOINT, RunState, load_checkpoint, save_checkpoint
 from d2gslam_warp.io.dynamic_npz import write_dynamic_npz
 from d2gslam_warp.io.image import write_mask_atomic
 from d2gslam_warp.io.ply import write_gaussians_ply
@@ -151,24 +154,41 @@ def timing_summary(reports: list[FrameReport]) -> dict:
     return out
 
 
-def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
+def start_or_resume(config: Config, out: Path, resume: bool) -> RunState:
+    """A fresh run state, or (``resume``) the one in ``out``'s checkpoint (which must have been
+    written with the same config, progress lines aside)."""
+    config_yaml = dump_config(dataclasses.replace(config, run=dataclasses.replace(config.run, progress=True)))
+    if resume:
+        if not out.is_dir():
+            raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
+        return load_checkpoint(out, config_yaml)
+    check_output_dir(out)
+    return RunState(StaticSlam(config, config.run.device), [], [], {}, [], 0, config_yaml)
+
+
+def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False) -> dict:
     """Validate, run the SLAM pipeline over every frame, and write the run directory.
+
+    Every ``run.checkpoint_every`` frames the state is saved to ``OUT/checkpoint`` (io/checkpoint.py);
+    ``resume`` continues from it. The finished run removes the checkpoint.
 
     Returns:
         The metrics written to ``OUT/metrics.json``.
     """
     out = Path(out_dir)
-    check_output_dir(out)
     check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
+    state = start_or_resume(config, out, resume)
+    if state.next_frame > len(sequence):
+        raise InputError(f"{out / CHECKPOINT}: {state.next_frame} frames done, but {data_dir} has {len(sequence)}")
     check_frames(sequence, config.run.progress)
-    slam = StaticSlam(config, config.run.device)
-    reports: list[FrameReport] = []
-    frames = track(sequence, len(sequence), "slam", enabled=config.run.progress,
+    slam, reports, masks, truths, online = state.slam, state.reports, state.masks, state.truths, state.online
+    todo = range(state.next_frame, len(sequence))
+    frames = track((sequence[i] for i in todo), len(todo), "slam", enabled=config.run.progress,
                    status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
                                   f"tracking loss {reports[-1].tracking_loss:.4f}")
-    masks, truths, online = [], {}, []
-    for i, frame in enumerate(frames):
+    every = config.run.checkpoint_every
+    for i, frame in zip(todo, frames):
         reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
         masks.append(reports[-1].dynamic.cpu().numpy())
         for j, revised in reports[-1].revised.items():
@@ -176,6 +196,9 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
             truths[i] = frame.motion_mask_gt
             online.append(mask_scores(masks[-1], frame.motion_mask_gt))
+        if every and (i + 1) % every == 0 and i + 1 < len(sequence):
+            state.next_frame = i + 1
+            save_checkpoint(out, state)
     t_final = time.perf_counter()
     final = slam.finish()
     final_ms = (time.perf_counter() - t_final) * 1e3
@@ -200,7 +223,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     metrics["timings"] = timing_summary(reports)
     metrics["memory"] = peak_memory(torch.device(config.run.device))
     (out / "map").mkdir(parents=True, exist_ok=True)
-    (out / "masks").mkdir()
+    (out / "masks").mkdir(exist_ok=True)
     for timestamp, mask in zip(sequence.timestamps, masks):
         write_mask_atomic(out / "masks" / f"{timestamp:.6f}.png", mask)
     write_text_atomic(out / "config.yaml", dump_config(config))
@@ -211,4 +234,5 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path) -> dict:
     if slam.dynamic is not None:
         write_dynamic_npz(out / "map" / "dynamic.npz", slam.dynamic.map.gaussians(), slam.first_timestamp)
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+    shutil.rmtree(out / CHECKPOINT.parent, ignore_errors=True)
     return metrics

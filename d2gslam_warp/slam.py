@@ -123,6 +123,17 @@ class StaticSlam:
         self.track_losses: deque[float] = deque(maxlen=LOSS_HISTORY)
         """Final tracking losses of the last frames that tracked."""
 
+    def __getstate__(self) -> dict:
+        """Pickled state (checkpoints) without the segmenter, which may hold ONNX sessions."""
+        state = self.__dict__.copy()
+        state["segmenter"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.config.separation.enabled:
+            self.segmenter = make_segmenter(self.config.separation, self.device)
+
     def diverged(self, pixels: int, loss: float) -> bool:
         """Whether a frame's tracking failed: nothing compared, a non-finite loss, or a loss beyond
         ``tracking.max_loss_ratio`` times the median of the recent ones (at least 3 known)."""
