@@ -86,8 +86,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     from d2gslam_warp.run import run
 
     config = load_config(args.config, run_overrides(args))
-    summary = run(config, args.data, args.out, resume=args.resume)
-    print(json.dumps(summary, indent=2))
+    if not args.viewer:
+        print(json.dumps(run(config, args.data, args.out, resume=args.resume), indent=2))
+        return 0
+    from d2gslam_warp.view.live import LiveView
+    from d2gslam_warp.view.server import listen
+
+    server = listen(args.viewer_host, args.viewer_port, "--viewer-port")
+    print(f"live viewer at http://{args.viewer_host}:{server.get_port()}", file=sys.stderr, flush=True)
+    try:
+        print(json.dumps(run(config, args.data, args.out, resume=args.resume, viewer=LiveView(server)), indent=2))
+        print("run finished; the viewer stays open (Ctrl-C stops it)", file=sys.stderr, flush=True)
+        threading.Event().wait()
+    finally:
+        server.stop()
     return 0
 
 
@@ -186,6 +198,9 @@ def build_parser() -> Parser:
     run.add_argument("--max-frames", type=int, help="shortcut for --set data.max_frames=...")
     run.add_argument("--stride", type=int, help="shortcut for --set data.stride=...")
     run.add_argument("--scale", type=float, help="shortcut for --set data.scale=...")
+    run.add_argument("--viewer", action="store_true", help="show the map live in a web browser (viser)")
+    run.add_argument("--viewer-host", default="127.0.0.1", help="--viewer: address to listen on")
+    run.add_argument("--viewer-port", type=int, default=8080, help="--viewer: port")
     run.add_argument("--resume", action="store_true",
                      help="continue an interrupted run from OUT/checkpoint (same --config and --set options)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

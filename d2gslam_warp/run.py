@@ -166,11 +166,12 @@ def start_or_resume(config: Config, out: Path, resume: bool) -> RunState:
     return RunState(StaticSlam(config, config.run.device), [], [], {}, [], 0, config_yaml)
 
 
-def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False) -> dict:
+def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False, viewer=None) -> dict:
     """Validate, run the SLAM pipeline over every frame, and write the run directory.
 
     Every ``run.checkpoint_every`` frames the state is saved to ``OUT/checkpoint`` (io/checkpoint.py);
-    ``resume`` continues from it. The finished run removes the checkpoint.
+    ``resume`` continues from it. The finished run removes the checkpoint. ``viewer``: a
+    ``view.live.LiveView`` offered every frame (its redraw time is reported as ``metrics["viewer"]``).
 
     Returns:
         The metrics written to ``OUT/metrics.json``.
@@ -188,6 +189,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
                    status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
                                   f"tracking loss {reports[-1].tracking_loss:.4f}")
     every = config.run.checkpoint_every
+    loop_start = time.perf_counter()
     for i, frame in zip(todo, frames):
         reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
         masks.append(reports[-1].dynamic.cpu().numpy())
@@ -199,6 +201,9 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
         if every and (i + 1) % every == 0 and i + 1 < len(sequence):
             state.next_frame = i + 1
             save_checkpoint(out, state)
+        if viewer is not None:
+            viewer.offer(slam, frame.rgb, masks[-1], force=i + 1 == len(sequence))
+    loop_s = time.perf_counter() - loop_start
     t_final = time.perf_counter()
     final = slam.finish()
     final_ms = (time.perf_counter() - t_final) * 1e3
@@ -222,6 +227,8 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     metrics["dba"] = bundle_adjustment_summary(slam, final, final_ms)
     metrics["timings"] = timing_summary(reports)
     metrics["memory"] = peak_memory(torch.device(config.run.device))
+    if viewer is not None:
+        metrics["viewer"] = viewer.summary(loop_s)
     (out / "map").mkdir(parents=True, exist_ok=True)
     (out / "masks").mkdir(exist_ok=True)
     for timestamp, mask in zip(sequence.timestamps, masks):

@@ -246,3 +246,9 @@ def test_view_names_bad_input(tmp_path, extra, needle):
         run.mkdir()
     result = d2gslam("view", run, *extra)
     assert_one_line_error(result, needle)
+
+
+def test_run_viewer_port_out_of_range_is_named(make_tum_folder, tmp_path):
+    result = run_cmd(make_tum_folder(), tmp_path / "out", "--viewer", "--viewer-port", "70000")
+    assert_one_line_error(result, "--viewer-port", "70000")
+    assert not (tmp_path / "out").exists()

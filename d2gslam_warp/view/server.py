@@ -181,6 +181,22 @@ class RunViewer:
         self.player.join()
 
 
+def listen(host: str, port: int, flag: str = "--port") -> viser.ViserServer:
+    """A viser server on ``host:port`` (0: any free port); ``flag`` names the port option in errors.
+
+    Raises:
+        InputError: a port outside 0-65535, or the address cannot be listened on.
+    """
+    from d2gslam_warp.errors import InputError
+
+    if not 0 <= port <= 65535:
+        raise InputError(f"{flag}: must be 0 to 65535, got {port}")
+    try:
+        return viser.ViserServer(host=host, port=port, verbose=False)
+    except OSError as exc:
+        raise InputError(f"{host}:{port} ({flag}): cannot listen ({exc.strerror or exc})") from exc
+
+
 def open_viewer(run_dir: str, data_dir: str | None, host: str, port: int, device: str, points: bool,
                 fps: float) -> tuple[viser.ViserServer, RunViewer]:
     """Load a run directory and serve it; returns the server and the viewer (both running)."""
@@ -194,10 +210,6 @@ def open_viewer(run_dir: str, data_dir: str | None, host: str, port: int, device
         raise InputError(f"--port: must be 0 to 65535, got {port}")
     if not fps > 0:
         raise InputError(f"--fps: must be positive, got {fps}")
-    maps = load_run(run_dir, device)
-    view = read_run_view(maps, run_dir, data_dir)
-    try:
-        server = viser.ViserServer(host=host, port=port, verbose=False)
-    except OSError as exc:
-        raise InputError(f"--host {host} --port {port}: cannot listen ({exc.strerror or exc})") from exc
+    view = read_run_view(load_run(run_dir, device), run_dir, data_dir)
+    server = listen(host, port)
     return server, RunViewer(server, view, points=points, fps=fps)
