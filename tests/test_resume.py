@@ -1,6 +1,7 @@
 """Resume: a run killed with SIGKILL mid-way and restarted with --resume ends with the trajectory
 of an uninterrupted run (deterministic CPU mode), and a complete run directory."""
 
+import shutil
 import signal
 import subprocess
 import sys
@@ -17,7 +18,8 @@ from d2gslam_warp.io.trajectory import read_tum_trajectory
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 REPO_CONFIG = "configs/synthetic.yaml"
-OPTIONS = ["--max-frames", "6", "--set", "tracking.iterations=20", "--set", "mapping.iterations=20",
+FRAMES = 8
+OPTIONS = ["--max-frames", str(FRAMES), "--set", "tracking.iterations=20", "--set", "mapping.iterations=20",
            "--set", "dynamic.iterations=10", "--set", "run.checkpoint_every=2"]
 
 
@@ -34,19 +36,45 @@ def uninterrupted(mover_synthetic, tmp_path_factory):
     return out
 
 
-def test_killed_and_resumed_run_matches_the_uninterrupted_one(mover_synthetic, uninterrupted, tmp_path):
-    out = tmp_path / "out"
-    proc = subprocess.Popen(command(mover_synthetic, out, "--set", "run.progress=false"), cwd=REPO_ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 600
-    while not (out / CHECKPOINT).is_file():
-        assert proc.poll() is None, "the run ended before writing a checkpoint"
-        assert time.monotonic() < deadline, "no checkpoint within 600 s"
+def wait_for(condition, proc, what: str, seconds: float = 600.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert proc.poll() is None, f"the run ended before {what}"
+        assert time.monotonic() < deadline, f"no {what} within {seconds} s"
         time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+
+
+def test_a_corrupt_frame_then_a_kill_then_resume_give_the_uninterrupted_run(mover_synthetic, uninterrupted,
+                                                                            tmp_path):
+    """1: frame 3's image is corrupted mid-run: one-line error naming it, exit 2, checkpoint kept.
+    2: the image restored, --resume, killed with SIGKILL after its next checkpoint. 3: --resume
+    again: a complete run directory whose trajectory is the uninterrupted run's."""
+    data = tmp_path / "seq"
+    shutil.copytree(mover_synthetic, data)
+    victim = sorted((data / "rgb").iterdir())[3]
+    original = victim.read_bytes()
+    out = tmp_path / "out"
+    checkpoint = out / CHECKPOINT
+    first = subprocess.Popen(command(data, out, "--set", "run.progress=false"), cwd=REPO_ROOT,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for(checkpoint.is_file, first, "a checkpoint")
+    victim.write_bytes(b"not an image")
+    _, err = first.communicate(timeout=600)
+    lines = err.strip().splitlines()
+    assert first.returncode == 2 and "Traceback" not in err, err
+    assert [line for line in lines if "error" in line] == lines[-1:] and victim.name in lines[-1], err
+    assert checkpoint.is_file() and not (out / "metrics.json").exists()
+
+    victim.write_bytes(original)
+    written = checkpoint.stat().st_mtime_ns
+    second = subprocess.Popen(command(data, out, "--resume", "--set", "run.progress=false"), cwd=REPO_ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for(lambda: checkpoint.stat().st_mtime_ns != written, second, "a new checkpoint")
+    second.send_signal(signal.SIGKILL)
+    second.wait()
     assert not (out / "metrics.json").exists()
-    resumed = subprocess.run(command(mover_synthetic, out, "--resume"), capture_output=True, text=True, cwd=REPO_ROOT)
+
+    resumed = subprocess.run(command(data, out, "--resume"), capture_output=True, text=True, cwd=REPO_ROOT)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     names = sorted(p.name for p in out.iterdir())
     assert names == ["config.yaml", "intrinsics.json", "map", "masks", "metrics.json", "trajectory.txt"]
@@ -54,7 +82,7 @@ def test_killed_and_resumed_run_matches_the_uninterrupted_one(mover_synthetic, u
     t_b, T_b = read_tum_trajectory(out / "trajectory.txt")
     np.testing.assert_array_equal(t_a, t_b)
     assert np.abs(T_a[:, :3, 3] - T_b[:, :3, 3]).max() < 1e-4
-    assert len(list((out / "masks").iterdir())) == 6
+    assert len(list((out / "masks").iterdir())) == FRAMES
 
 
 def test_resume_needs_a_checkpoint_and_the_same_config(mover_synthetic, tmp_path):
