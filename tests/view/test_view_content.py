@@ -3,7 +3,6 @@ the ground truth brought into the run's frame."""
 
 import numpy as np
 import pytest
-import torch
 from run_dir import FRAMES, INTR, dynamic_gaussians, poses, write_inputs, write_run
 
 from d2gslam_warp.errors import InputError
