@@ -149,6 +149,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                   progress=True, movers=args.movers)
     metrics = run(config, data_dir, out / "run")
     print(demo_summary(metrics, out / "run"))
+    print(f"look at it: d2gslam view {out / 'run'} --data {data_dir}")
     return 0
 
 

@@ -225,11 +225,12 @@ def test_demo_prints_ate_and_psnr(tmp_path):
     out = tmp_path / "demo"
     result = d2gslam("demo", "--out", out, "--frames", "3")
     assert result.returncode == 0, result.stderr
-    first, second = result.stdout.strip().splitlines()
+    first, second, third = result.stdout.strip().splitlines()
     metrics = json.loads((out / "run" / "metrics.json").read_text())
     assert first.startswith(f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over 3 frames")
     assert f"PSNR {metrics['keyframe_psnr_db']:.1f} dB" in first
     assert second == f"run directory: {out / 'run'} (metrics.json holds every figure)"
+    assert third == f"look at it: d2gslam view {out / 'run'} --data {out / 'data'}"
 
 
 def test_demo_too_short_for_ate(tmp_path):
