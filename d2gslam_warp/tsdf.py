@@ -16,6 +16,7 @@ import torch
 
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.io.atomic import replaced_atomically
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import Camera, render
 from d2gslam_warp.replay import RunMaps
@@ -74,11 +75,9 @@ def write_mesh(path: str | os.PathLike, mesh) -> None:
     """Write an ``open3d.t.geometry.TriangleMesh`` as binary PLY, atomically (temporary file, rename)."""
     import open3d as o3d
 
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.ply")
-    if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):
-        raise InputError(f"{path}: could not write the mesh")
-    os.replace(tmp, path)
+    with replaced_atomically(path) as tmp:
+        if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):
+            raise InputError(f"{path}: could not write the mesh")
 
 
 def read_mesh_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -102,6 +101,7 @@ def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, vox
     a short, nearly straight path poorly fixed)."""
     from d2gslam_warp.device import check_device
     from d2gslam_warp.eval.mesh import depth_l1, sample_points, surface_metrics
+    from d2gslam_warp.eval.trajectory import match_trajectories
     from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic
     from d2gslam_warp.replay import load_run
 
@@ -117,16 +117,16 @@ def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, vox
                                  "synthetic' sequences)")
         gt_mesh = read_mesh_arrays(data / "mesh.ply")
     maps = load_run(run_dir, device)
+    if gt_mesh is not None:
+        t_gt, T_gt = read_tum_trajectory(Path(data_dir) / "groundtruth.txt")
+        run_first, gt_first = match_trajectories(maps.timestamps[:1], maps.poses_wc[:1], t_gt, T_gt, 0.02, 1,
+                                                 ("the run's first frame", str(Path(data_dir) / "groundtruth.txt")))
+        T_run_gt = run_first[0] @ np.linalg.inv(gt_first[0])
     mesh = fuse_static_map(maps, voxel, depth_max, device, progress)
     out = Path(run_dir)
     write_mesh(out / "mesh.ply", mesh)
     if gt_mesh is None:
         return {}
-    t_gt, T_gt = read_tum_trajectory(Path(data_dir) / "groundtruth.txt")
-    first = np.nonzero(np.abs(t_gt - maps.timestamps[0]) < 0.02)[0]
-    if len(first) == 0:
-        raise InputError(f"{Path(data_dir) / 'groundtruth.txt'}: no pose within 0.02 s of the run's first frame")
-    T_run_gt = maps.poses_wc[0] @ np.linalg.inv(T_gt[first[np.argmin(np.abs(t_gt[first] - maps.timestamps[0]))]])
     gt_vertices = gt_mesh[0] @ T_run_gt[:3, :3].T + T_run_gt[:3, 3]
     rec = (mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy().astype(np.int64))
     if len(rec[1]) == 0:

@@ -8,7 +8,6 @@ killed at any moment leaves either the previous checkpoint or the new one, never
 the finished run removes it.
 """
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import torch
 import yaml
 
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.atomic import replaced_atomically
 
 CHECKPOINT = Path("checkpoint") / "state.pt"
 """Path of the checkpoint inside the run directory."""
@@ -65,9 +65,8 @@ def save_checkpoint(out: Path, state: RunState) -> None:
     path = out / CHECKPOINT
     path.parent.mkdir(parents=True, exist_ok=True)
     state.rng = {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with replaced_atomically(path) as tmp:
+        torch.save(state, tmp)
 
 
 def load_checkpoint(out: Path, config_yaml: str) -> RunState:

@@ -11,23 +11,21 @@ Keys (float32 unless noted; M Gaussians; the conventions of
 * ``time_origin`` [] float64: the first frame's timestamp, seconds (t = timestamp - time_origin).
 """
 
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.atomic import replaced_atomically
 from d2gslam_warp.render import DYNAMIC_SHAPES, DynamicGaussians
 
 
 def write_dynamic_npz(path: str | Path, gaussians: DynamicGaussians, time_origin: float) -> None:
     """Write the dynamic Gaussians (any device) to ``path``, atomically (temporary file, rename)."""
-    path = Path(path)
     arrays = {f: getattr(gaussians, f).detach().cpu().numpy().astype(np.float32) for f in DYNAMIC_SHAPES}
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, time_origin=np.float64(time_origin), **arrays)
-    os.replace(tmp, path)
+    with replaced_atomically(path) as tmp:
+        np.savez(tmp, time_origin=np.float64(time_origin), **arrays)
 
 
 def read_dynamic_npz(path: str | Path, device: torch.device | str = "cpu") -> tuple[DynamicGaussians, float]:

@@ -1,10 +1,11 @@
 """PNG writing shared by the generator and the run directory."""
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from d2gslam_warp.io.atomic import replaced_atomically
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -15,6 +16,5 @@ def write_image(path: Path, image: np.ndarray) -> None:
 
 def write_mask_atomic(path: Path, mask: np.ndarray) -> None:
     """Write an [H, W] bool mask as an 8-bit PNG (255 = True) through a temporary file and a rename."""
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    write_image(tmp, np.where(mask, 255, 0).astype(np.uint8))
-    os.replace(tmp, path)
+    with replaced_atomically(path) as tmp:
+        write_image(tmp, np.where(mask, 255, 0).astype(np.uint8))

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.atomic import replaced_atomically
 
 SH_C0 = 0.28209479177387814
 """Degree-0 real spherical harmonic, ``1 / (2 sqrt(pi))``."""
@@ -67,14 +68,9 @@ def _header(count: int) -> bytes:
 
 def _write_bytes_atomic(path: Path, chunks: list[bytes]) -> None:
     """Write ``chunks`` to ``path`` through a temporary file in the same folder and a rename."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            for chunk in chunks:
-                f.write(chunk)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with replaced_atomically(path) as tmp, open(tmp, "wb") as f:
+        for chunk in chunks:
+            f.write(chunk)
 
 
 def write_gaussians_ply(path: str | os.PathLike, means, log_scales, quats, opacity_logits, colors) -> None:

@@ -13,6 +13,7 @@ import torch
 
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.rotation import matrix_to_quat, quat_to_matrix
+from d2gslam_warp.io.atomic import replaced_atomically
 
 
 def poses_from_tum_rows(rows: np.ndarray) -> np.ndarray:
@@ -114,7 +115,5 @@ def write_tum_trajectory(path: str | os.PathLike, timestamps: np.ndarray, T_wc: 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with replaced_atomically(path) as tmp:
+        tmp.write_text(text)

@@ -181,6 +181,14 @@ class RunViewer:
         self.player.join()
 
 
+def check_port(port: int, flag: str) -> None:
+    """Raise InputError naming ``flag`` unless ``port`` is 0 (any free port) to 65535."""
+    from d2gslam_warp.errors import InputError
+
+    if not 0 <= port <= 65535:
+        raise InputError(f"{flag}: must be 0 to 65535, got {port}")
+
+
 def listen(host: str, port: int, flag: str = "--port") -> viser.ViserServer:
     """A viser server on ``host:port`` (0: any free port); ``flag`` names the port option in errors.
 
@@ -189,8 +197,7 @@ def listen(host: str, port: int, flag: str = "--port") -> viser.ViserServer:
     """
     from d2gslam_warp.errors import InputError
 
-    if not 0 <= port <= 65535:
-        raise InputError(f"{flag}: must be 0 to 65535, got {port}")
+    check_port(port, flag)
     try:
         return viser.ViserServer(host=host, port=port, verbose=False)
     except OSError as exc:
@@ -206,8 +213,7 @@ def open_viewer(run_dir: str, data_dir: str | None, host: str, port: int, device
     from d2gslam_warp.view.content import read_run_view
 
     check_device(device, "--device")
-    if not 0 <= port <= 65535:
-        raise InputError(f"--port: must be 0 to 65535, got {port}")
+    check_port(port, "--port")
     if not fps > 0:
         raise InputError(f"--fps: must be positive, got {fps}")
     view = read_run_view(load_run(run_dir, device), run_dir, data_dir)

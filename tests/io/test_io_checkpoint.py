@@ -23,7 +23,7 @@ def test_round_trip_restores_the_state_and_the_random_streams(tmp_path):
     got = load_checkpoint(tmp_path, text)
     assert got.next_frame == 4 and torch.equal(got.slam["map"], torch.arange(5.0))
     assert torch.equal(torch.rand(3), expected[0]) and np.array_equal(np.random.rand(3), expected[1])
-    assert not list((tmp_path / CHECKPOINT.parent).glob("*.tmp"))
+    assert sorted(p.name for p in (tmp_path / CHECKPOINT.parent).iterdir()) == [CHECKPOINT.name]
 
 
 def test_a_checkpoint_of_another_config_names_the_key(tmp_path):
