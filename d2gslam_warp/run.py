@@ -39,16 +39,16 @@ from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.checkpoint import CHECKPOINT, RunState, load_checkpoint, save_checkpoint
 from d2gslam_warp.io.dynamic_npz import write_dynamic_npz
-from d2gslam_warp.io.image import write_mask_atomic
+from d2gslam_warp.io.mask_store import MaskStore
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
 from d2gslam_warp.mapping.optimise import render_quality
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import render
-from d2gslam_warp.slam import FrameReport, StaticSlam
-from d2gslam_warp.timing import peak_memory
-from d2gslam_warp.tracking.adjust import Adjustment
+from d2gslam_warp.run_summary import FrameStats, bundle_adjustment_summary, memory_timeline, timing_summary
+from d2gslam_warp.slam import StaticSlam
+from d2gslam_warp.timing import current_memory, peak_memory
 
 
 def check_output_dir(out: Path) -> None:
@@ -63,9 +63,13 @@ def check_frames(sequence: Sequence, progress: bool) -> None:
         pass
 
 
-def keyframe_render_quality(slam: StaticSlam) -> dict:
-    """Mean PSNR [dB] and depth L1 [m] of the final map rendered at every keyframe's pose."""
-    psnrs, l1s = zip(*(render_quality(slam.map, kf) for kf in slam.keyframes))
+def keyframe_render_quality(slam: StaticSlam, sequence: Sequence) -> dict:
+    """Mean PSNR [dB] and depth L1 [m] of the final map rendered at every keyframe's pose (the
+    images of retired keyframes are read again from the sequence)."""
+    def observation(kf):
+        return kf.obs or Observation.from_frame(sequence[kf.index], sequence.intrinsics, slam.device)
+
+    psnrs, l1s = zip(*(render_quality(slam.map, observation(kf), kf.T_cw) for kf in slam.keyframes))
     return {"keyframe_psnr_db": statistics.fmean(psnrs), "keyframe_depth_l1_m": statistics.fmean(l1s)}
 
 
@@ -83,12 +87,7 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
     return result
 
 
-def frame_ms(report: FrameReport) -> float:
-    """Wall time of one frame over all stages, milliseconds."""
-    return report.separation_ms + report.tracking_ms + report.mapping_ms + report.dynamic_ms + report.dba_ms
-
-
-def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.ndarray, masks: list,
+def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.ndarray, masks: MaskStore,
                            progress: bool) -> dict:
     """Mean PSNR/SSIM of every frame rendered from the final static and dynamic maps at its pose
     and time (``eval/reconstruction.py``); the moving region is the ground-truth mask where the data
@@ -105,65 +104,27 @@ def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.nd
         if frame.motion_mask_gt is not None:
             region, truth_regions = torch.from_numpy(frame.motion_mask_gt).to(device), truth_regions + 1
         else:
-            region = torch.from_numpy(masks[i]).to(device)
+            region = torch.from_numpy(masks.read(i)).to(device)
         scores.append(frame_scores(out.color, obs.rgb, region))
     result = mean_scores(scores)
     result["render_region"] = "ground-truth masks" if truth_regions == len(sequence) else "estimated masks"
     return result
 
 
-def bundle_adjustment_summary(slam: StaticSlam, final: Adjustment | None, final_ms: float) -> dict:
-    """What dense bundle adjustment did over the run: windows, edges, and the final pass."""
-    local = [a for a in slam.adjustments if a.report is not None]
-    reductions = [1.0 - a.report.final_cost / a.report.initial_cost for a in local if a.report.initial_cost > 0]
-    out = {"enabled": slam.config.dba.enabled, "windows": len(local),
-           "edges": len(slam.adjuster.graph.edges) if slam.adjuster is not None else 0,
-           "window_cost_reduction_median": statistics.median(reductions) if reductions else None}
-    if final is not None and final.report is not None:
-        r = final.report
-        out["final"] = {"keyframes": final.nodes, "edges": final.edges, "iterations": r.iterations,
-                        "accepted": r.accepted, "initial_cost": r.initial_cost, "final_cost": r.final_cost,
-                        "pixels": r.pixels, "ms": final_ms}
-    return out
-
-
-def timing_summary(reports: list[FrameReport]) -> dict:
-    """Per-stage wall times in milliseconds (mean and median over frames after the first; for each
-    separation stage, over the frames it ran in)."""
-    later = reports[1:] or reports
-    out = {}
-    for stage in ("separation_ms", "tracking_ms", "mapping_ms", "dynamic_ms", "dba_ms"):
-        values = [getattr(r, stage) for r in later]
-        out[stage] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
-    windows = [r.dba_ms for r in later if r.keyframe]
-    out["dba_ms_per_keyframe"] = {"mean": statistics.fmean(windows) if windows else 0.0,
-                                  "median": statistics.median(windows) if windows else 0.0, "keyframes": len(windows)}
-    dynamic = [r.dynamic_ms for r in later if r.dynamic_update is not None]
-    out["dynamic_ms_per_dynamic_frame"] = {"mean": statistics.fmean(dynamic) if dynamic else 0.0,
-                                           "median": statistics.median(dynamic) if dynamic else 0.0,
-                                           "frames": len(dynamic)}
-    totals = [frame_ms(r) for r in later]
-    out["frame_ms"] = {"mean": statistics.fmean(totals), "median": statistics.median(totals)}
-    out["first_frame_ms"] = frame_ms(reports[0])
-    stages: dict[str, list[float]] = {}
-    for r in later:
-        for name, ms in r.separation_stages.items():
-            stages.setdefault(name, []).append(ms)
-    out["separation_stages_ms"] = {name: {"mean": statistics.fmean(v), "median": statistics.median(v), "frames": len(v)}
-                                   for name, v in stages.items()}
-    return out
-
-
-def start_or_resume(config: Config, out: Path, resume: bool) -> RunState:
+def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool) -> RunState:
     """A fresh run state, or (``resume``) the one in ``out``'s checkpoint (which must have been
     written with the same config, progress lines aside)."""
     config_yaml = dump_config(dataclasses.replace(config, run=dataclasses.replace(config.run, progress=True)))
     if resume:
         if not out.is_dir():
             raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
-        return load_checkpoint(out, config_yaml)
+        state = load_checkpoint(out, config_yaml)
+        state.masks.out = out  # the run directory may have moved since the checkpoint
+        return state
     check_output_dir(out)
-    return RunState(StaticSlam(config, config.run.device), [], [], {}, [], 0, config_yaml)
+    slam = StaticSlam(config, config.run.device)
+    masks = MaskStore(out, sequence.timestamps, slam.recent.maxlen)
+    return RunState(slam, [], masks, [], 0, config_yaml)
 
 
 def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False, viewer=None) -> dict:
@@ -179,11 +140,12 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     out = Path(out_dir)
     check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
-    state = start_or_resume(config, out, resume)
+    state = start_or_resume(config, sequence, out, resume)
     if state.next_frame > len(sequence):
         raise InputError(f"{out / CHECKPOINT}: {state.next_frame} frames done, but {data_dir} has {len(sequence)}")
     check_frames(sequence, config.run.progress)
-    slam, reports, masks, truths, online = state.slam, state.reports, state.masks, state.truths, state.online
+    slam, reports, masks, online = state.slam, state.reports, state.masks, state.online
+    device = torch.device(config.run.device)
     todo = range(state.next_frame, len(sequence))
     frames = track((sequence[i] for i in todo), len(todo), "slam", enabled=config.run.progress,
                    status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
@@ -191,48 +153,46 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     every = config.run.checkpoint_every
     loop_start = time.perf_counter()
     for i, frame in zip(todo, frames):
-        reports.append(slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device)))
-        masks.append(reports[-1].dynamic.cpu().numpy())
-        for j, revised in reports[-1].revised.items():
-            masks[j] = revised.cpu().numpy()
+        report = slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device))
+        for j, revised in report.revised.items():
+            masks.revise(j, revised.cpu().numpy())
+        masks.add(i, report.dynamic.cpu().numpy(), frame.motion_mask_gt)
+        reports.append(FrameStats.of(report, *current_memory(device)))
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
-            truths[i] = frame.motion_mask_gt
-            online.append(mask_scores(masks[-1], frame.motion_mask_gt))
+            online.append(mask_scores(masks.latest(), frame.motion_mask_gt))
         if every and (i + 1) % every == 0 and i + 1 < len(sequence):
             state.next_frame = i + 1
             save_checkpoint(out, state)
         if viewer is not None:
-            viewer.offer(slam, frame.rgb, masks[-1], force=i + 1 == len(sequence))
+            viewer.offer(slam, frame.rgb, masks.latest(), force=i + 1 == len(sequence))
     loop_s = time.perf_counter() - loop_start
     t_final = time.perf_counter()
     final = slam.finish()
     final_ms = (time.perf_counter() - t_final) * 1e3
     poses_wc = np.stack([T.cpu().numpy().astype(np.float64) for T in slam.poses_wc])
     failures = [i for i, r in enumerate(reports) if r.tracking_failed]
-    joint_steps = [r.joint.iterations for r in reports if r.joint is not None]
+    joint_steps = [r.joint_iterations for r in reports if r.joint_iterations is not None]
+    masks.finish()
     metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
                "dynamic_gaussians": reports[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "tracking_failure_frames": failures,
                "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
-               "frames_with_motion": sum(bool(m.any()) for m in masks),
+               "frames_with_motion": masks.frames_with_motion,
                "joint_tracking_frames": len(joint_steps),
                "joint_tracking_steps_median": statistics.median(joint_steps) if joint_steps else 0}
-    metrics.update(mean_mask_scores([mask_scores(masks[i], truth) for i, truth in truths.items()]))
+    metrics.update(mean_mask_scores(masks.scores))
     metrics.update({f"{key}_online": value for key, value in mean_mask_scores(online).items() if key != "mask_frames"})
     metrics.update(trajectory_metrics(sequence, poses_wc))
-    metrics.update(keyframe_render_quality(slam))
+    metrics.update(keyframe_render_quality(slam, sequence))
     metrics.update(reconstruction_quality(slam, sequence, poses_wc, masks, config.run.progress))
     metrics["dba"] = bundle_adjustment_summary(slam, final, final_ms)
     metrics["timings"] = timing_summary(reports)
-    metrics["memory"] = peak_memory(torch.device(config.run.device))
+    metrics["memory"] = peak_memory(device) | {"timeline": memory_timeline(reports)}
     if viewer is not None:
         metrics["viewer"] = viewer.summary(loop_s)
     (out / "map").mkdir(parents=True, exist_ok=True)
-    (out / "masks").mkdir(exist_ok=True)
-    for timestamp, mask in zip(sequence.timestamps, masks):
-        write_mask_atomic(out / "masks" / f"{timestamp:.6f}.png", mask)
     write_text_atomic(out / "config.yaml", dump_config(config))
     write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
     write_text_atomic(out / "intrinsics.json", intrinsics_json(sequence.intrinsics))

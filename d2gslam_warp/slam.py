@@ -206,6 +206,7 @@ class StaticSlam:
             t_dba = time.perf_counter() - t_dba
             optimise_map(self.map, self.keyframes, m, self.generator)
             self.map.prune(m.prune_opacity, m.prune_scale)
+            self.retire_keyframes()
             self.frames_since_keyframe = 0
         else:
             self.frames_since_keyframe += 1
@@ -224,6 +225,15 @@ class StaticSlam:
                            (t2 - t1 - t_dba) * 1e3, (t3 - t2) * 1e3, t_dba * 1e3, stages, iterations, loss, failed,
                            len(self.map), len(self.dynamic.map) if self.dynamic is not None else 0, update, joint,
                            revised)
+
+    def retire_keyframes(self) -> None:
+        """Retire (``Keyframe.retire``) the keyframes that neither keyframe optimisation (the
+        newest one and the ``mapping.window`` before it) nor mask revision (``recent``) can reach
+        again. Dense bundle adjustment keeps its own copies of the images (``tracking/graph.py``)."""
+        oldest_recent = self.recent[0].obs.index
+        for kf in self.keyframes[:-1 - self.config.mapping.window]:
+            if kf.obs is not None and kf.index < oldest_recent:
+                kf.retire()
 
     def adjust_window(self, obs: Observation) -> Tensor:
         """Add the new keyframe (``keyframes[-1]``, frame ``obs``) to the bundle adjustment's graph
@@ -329,7 +339,7 @@ class StaticSlam:
         keyframes among them, and the Gaussians on them the map. Returns the revised masks by frame
         index."""
         revised = revise_backwards(list(self.recent), confirmed, self.config.separation)
-        keyframes = {kf.obs.index: kf for kf in self.keyframes[-len(self.recent):]}
+        keyframes = {kf.index: kf for kf in self.keyframes[-len(self.recent):]}
         remove = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
         for frame, added in revised:
             if frame.obs.index in keyframes:

@@ -1,5 +1,7 @@
-"""Wall-clock timing of pipeline stages that is honest on the GPU (waits for queued work)."""
+"""Wall-clock timing of pipeline stages that is honest on the GPU (waits for queued work), and
+the memory a run holds."""
 
+import os
 import time
 
 import torch
@@ -42,3 +44,15 @@ def peak_memory(device: torch.device) -> dict[str, float | None]:
     rss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     gpu = torch.cuda.max_memory_allocated(device) / 2 ** 20 if device.type == "cuda" else None
     return {"ram_peak_mib": rss_kib / 1024.0, "gpu_peak_mib": gpu}
+
+
+def current_memory(device: torch.device) -> tuple[float | None, float | None]:
+    """(resident memory of this process, memory torch holds allocated on ``device``) now, MiB;
+    the first is None where ``/proc/self/statm`` is missing, the second None on the CPU."""
+    try:
+        with open("/proc/self/statm") as f:
+            ram = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except (OSError, ValueError, IndexError):
+        ram = None
+    gpu = torch.cuda.memory_allocated(device) / 2 ** 20 if device.type == "cuda" else None
+    return ram, gpu

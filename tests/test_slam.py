@@ -4,7 +4,11 @@ import pytest
 import torch
 
 from d2gslam_warp.config import load_config
+from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.observation import Observation
 from d2gslam_warp.run import run
+from d2gslam_warp.slam import StaticSlam
 
 PIXEL_AT_2M = 2.0 / 51.2
 """Width, metres, of one pixel of the 64x48 synthetic camera (f = 51.2 px) at the scene's typical 2 m."""
@@ -67,3 +71,29 @@ def test_a_garbage_frame_is_flagged_keeps_its_prediction_and_the_run_goes_on(sta
     _, T_wc = read_tum_trajectory(tmp_path / "out" / "trajectory.txt")
     expected = predict_next_pose([torch.as_tensor(T_wc[3]), torch.as_tensor(T_wc[4])]).numpy()
     np.testing.assert_allclose(T_wc[5], expected, atol=1e-5)
+
+
+def test_keyframes_beyond_the_mapping_window_keep_only_index_and_pose(static_synthetic):
+    """Every frame a keyframe, a window of one, no held frames: after 6 frames only the newest
+    keyframe and the one before it hold images; the others keep their frame index and pose, so a
+    long run does not hold an image per keyframe."""
+    config = load_config(None, ["tracking.iterations=3", "mapping.iterations=3", "mapping.keyframe_every=1",
+                                "mapping.window=1", "separation.hold_frames=0"])
+    sequence = open_tum_sequence(static_synthetic, max_frames=6)
+    slam = StaticSlam(config, "cpu")
+    reports = [slam.process(Observation.from_frame(f, sequence.intrinsics, "cpu")) for f in sequence]
+    assert [kf.index for kf in slam.keyframes] == [i for i, r in enumerate(reports) if r.keyframe] == list(range(6))
+    assert [kf.index for kf in slam.keyframes if kf.obs is not None] == [4, 5]
+    for kf, r in zip(slam.keyframes, reports):
+        assert kf.T_cw.shape == (4, 4) and torch.allclose(se3_inverse(kf.T_cw), r.T_wc, atol=1e-5)
+        if kf.obs is None:
+            assert kf.static_pixels is None
+
+
+def test_metrics_hold_a_memory_timeline_over_the_run(static_synthetic, tmp_path):
+    config = load_config(None, ["run.progress=false", "data.max_frames=4", "tracking.iterations=3",
+                                "mapping.iterations=3"])
+    memory = run(config, static_synthetic, tmp_path / "out")["memory"]
+    assert [s["frame"] for s in memory["timeline"]] == [0, 1, 2, 3]
+    assert all(0 < s["ram_mib"] <= memory["ram_peak_mib"] and s["gpu_mib"] is None and s["gaussians"] > 0
+               for s in memory["timeline"])

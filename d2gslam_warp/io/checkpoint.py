@@ -1,8 +1,8 @@
 """``OUT/checkpoint/state.pt``: what an interrupted ``d2gslam run`` needs to go on (``--resume``).
 
 The file holds the whole pipeline state after a frame (the maps, keyframes, poses, buffers and
-random generators of :class:`~d2gslam_warp.slam.StaticSlam`), the per-frame reports and masks
-collected so far, the index of the next frame, the global torch and numpy random states, and
+random generators of :class:`~d2gslam_warp.slam.StaticSlam`), the per-frame statistics and the
+recent masks collected so far, the index of the next frame, the global torch and numpy random states, and
 the resolved config it was written with. It is written to a temporary file and renamed, so a run
 killed at any moment leaves either the previous checkpoint or the new one, never a partial file;
 the finished run removes it.
@@ -28,9 +28,9 @@ class RunState:
 
     Attributes:
         slam: the pipeline (``StaticSlam``).
-        reports: ``FrameReport`` of every frame processed.
-        masks: [H, W] bool numpy motion mask of every frame processed.
-        truths: frame index -> [H, W] bool ground-truth motion mask (frames with moving content).
+        reports: ``run_summary.FrameStats`` of every frame processed.
+        masks: the motion masks so far (``io.mask_store.MaskStore``; the settled ones are files
+            in ``OUT/checkpoint/masks``).
         online: mask scores of each frame as it was tracked.
         next_frame: index of the first frame not yet processed.
         config_yaml: the resolved config of the run (``config.dump_config``).
@@ -39,8 +39,7 @@ class RunState:
 
     slam: object
     reports: list
-    masks: list
-    truths: dict
+    masks: object
     online: list
     next_frame: int
     config_yaml: str

@@ -10,7 +10,7 @@ under-fit pixels receive new Gaussians (``expansion.densify``) and the optimiser
 over the grown map.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
@@ -25,19 +25,31 @@ from d2gslam_warp.render import render
 
 @dataclass
 class Keyframe:
-    """A frame kept for mapping: its observation, world-to-camera pose [4, 4] and, when moving
-    content was detected, the [H, W] bool pixels of the static scene (None: every pixel)."""
+    """A frame kept for mapping: its observation, world-to-camera pose [4, 4], when moving content
+    was detected the [H, W] bool pixels of the static scene (None: every pixel), and its frame
+    index. A keyframe that mapping no longer revisits is retired: it keeps only its index and
+    pose, so memory does not grow with the length of the run."""
 
-    obs: Observation
+    obs: Observation | None
     T_cw: Tensor
     static_pixels: Tensor | None = None
+    index: int = field(init=False)
+
+    def __post_init__(self):
+        self.index = self.obs.index
+
+    def retire(self) -> None:
+        """Drop the images and the static pixels; the index and the pose stay."""
+        self.obs = None
+        self.static_pixels = None
 
 
-def render_quality(static: StaticMap, kf: Keyframe) -> tuple[float, float]:
-    """(PSNR dB, depth L1 m) of the map rendered at a keyframe, over the whole image and its valid depth."""
+def render_quality(static: StaticMap, obs: Observation, T_cw: Tensor) -> tuple[float, float]:
+    """(PSNR dB, depth L1 m) of the map rendered at world-to-camera ``T_cw`` [4, 4] against the
+    frame ``obs``, over the whole image and its valid depth."""
     with torch.no_grad():
-        out = render(kf.obs.camera(kf.T_cw), static.gaussians())
-    return float(psnr(out.color.clamp(0, 1), kf.obs.rgb)), float(depth_l1(out.expected_depth(), kf.obs.depth))
+        out = render(obs.camera(T_cw), static.gaussians())
+    return float(psnr(out.color.clamp(0, 1), obs.rgb)), float(depth_l1(out.expected_depth(), obs.depth))
 
 
 def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:

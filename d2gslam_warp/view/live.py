@@ -75,7 +75,7 @@ class LiveView:
         if len(poses) > 1:
             scene.add_line_segments("/trajectory/estimated", path_segments(poses), ESTIMATED_COLOUR, thickness=2.0,
                                     thickness_units="screen")
-        k = slam.keyframes[0].obs.intrinsics if slam.keyframes else None
+        k = slam.recent[-1].obs.intrinsics if slam.recent else None
         if k is not None:
             wxyz, position = pose_wxyz_position(poses[-1])
             scene.add_camera_frustum("/frames/current", 2.0 * math.atan(0.5 * k.height / k.fy), k.width / k.height,

@@ -10,7 +10,7 @@ from d2gslam_warp.io.checkpoint import CHECKPOINT, RunState, load_checkpoint, sa
 
 
 def state(config_yaml: str) -> RunState:
-    return RunState({"map": torch.arange(5.0)}, ["report"], [np.zeros((2, 3), bool)], {}, [], 4, config_yaml)
+    return RunState({"map": torch.arange(5.0)}, ["report"], {"recent": np.zeros((2, 3), bool)}, [], 4, config_yaml)
 
 
 def test_round_trip_restores_the_state_and_the_random_streams(tmp_path):

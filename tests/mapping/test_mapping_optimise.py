@@ -32,9 +32,9 @@ def test_iterations_raise_psnr_of_every_keyframe(static_synthetic, device):
                                                       device=device)
         add_pixels(static, obs, T_wc, obs.depth > 0, 2, config.mapping.initial_opacity, generator)
         keyframes.append(Keyframe(obs, se3_inverse(T_wc)))
-    before = [render_quality(static, kf) for kf in keyframes]
+    before = [render_quality(static, kf.obs, kf.T_cw) for kf in keyframes]
     optimise_map(static, keyframes, config.mapping, generator)
-    after = [render_quality(static, kf) for kf in keyframes]
+    after = [render_quality(static, kf.obs, kf.T_cw) for kf in keyframes]
     for (psnr_before, l1_before), (psnr_after, l1_after) in zip(before, after):
         assert psnr_after > psnr_before + 3.0, (before, after)
         assert l1_after <= l1_before, (before, after)

@@ -1,0 +1,72 @@
+"""The run's mask store: masks settle to disk once revision cannot reach them, scores match numpy."""
+
+import cv2
+import numpy as np
+import pytest
+
+from d2gslam_warp.io.mask_store import STAGING, MaskStore
+
+
+def random_masks(frames: int, seed: int) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
+    rng = np.random.default_rng(seed)
+    masks = [rng.random((6, 8)) < 0.3 for _ in range(frames)]
+    truths = [rng.random((6, 8)) < 0.3 if k % 3 else None for k in range(frames)]
+    return masks, truths
+
+
+def test_only_the_revision_window_stays_in_memory_and_the_rest_is_on_disk(tmp_path):
+    timestamps = 100.0 + np.arange(7) / 30.0
+    store = MaskStore(tmp_path, timestamps, pending=2)
+    masks, truths = random_masks(7, 0)
+    for k in range(7):
+        store.add(k, masks[k], truths[k])
+        assert sorted(store.recent) == list(range(max(0, k - 1), k + 1))
+    written = sorted(p.name for p in (tmp_path / STAGING).iterdir())
+    assert written == [f"{t:.6f}.png" for t in timestamps[:5]]
+    png = cv2.imread(str(tmp_path / STAGING / written[2]), cv2.IMREAD_UNCHANGED)
+    assert png.dtype == np.uint8 and np.array_equal(png, np.where(masks[2], 255, 0))
+
+
+def test_revision_replaces_a_pending_mask_and_refuses_a_settled_one(tmp_path):
+    store = MaskStore(tmp_path, np.arange(5, dtype=np.float64), pending=2)
+    masks, truths = random_masks(5, 1)
+    for k in range(5):
+        store.add(k, masks[k], truths[k])
+    revised = ~masks[3]
+    store.revise(3, revised)
+    with pytest.raises(ValueError, match="frame 2"):
+        store.revise(2, masks[2])
+    folder = store.finish()
+    assert folder == tmp_path / "masks" and not (tmp_path / STAGING).exists()
+    assert np.array_equal(store.read(3), revised) and np.array_equal(store.read(4), masks[4])
+    assert len(list(folder.iterdir())) == 5
+
+
+def test_scores_and_motion_counts_match_numpy_over_the_final_masks(tmp_path):
+    store = MaskStore(tmp_path, np.arange(9, dtype=np.float64), pending=3)
+    masks, truths = random_masks(9, 2)
+    masks[4][:] = False
+    truths[5] = np.zeros((6, 8), dtype=bool)  # a truth without a visible mover is not scored
+    for k in range(9):
+        store.add(k, masks[k], truths[k])
+    masks[8] = masks[8] | masks[7]
+    store.revise(8, masks[8])
+    store.finish()
+    scored = [k for k in range(9) if truths[k] is not None and truths[k].any()]
+    assert len(store.scores) == len(scored)
+    for score, k in zip(store.scores, scored):
+        m, t = masks[k], truths[k]
+        assert score["iou"] == pytest.approx(np.logical_and(m, t).sum() / np.logical_or(m, t).sum())
+        assert score["recall"] == pytest.approx(np.logical_and(m, t).sum() / t.sum())
+    assert store.frames_with_motion == sum(bool(m.any()) for m in masks)
+
+
+def test_finish_replaces_masks_left_by_an_earlier_failed_attempt(tmp_path):
+    (tmp_path / "masks").mkdir()
+    (tmp_path / "masks" / "stale.png").write_bytes(b"x")
+    store = MaskStore(tmp_path, np.arange(2, dtype=np.float64), pending=1)
+    masks, truths = random_masks(2, 3)
+    for k in range(2):
+        store.add(k, masks[k], truths[k])
+    store.finish()
+    assert sorted(p.name for p in (tmp_path / "masks").iterdir()) == ["0.000000.png", "1.000000.png"]
