@@ -88,6 +88,30 @@ def pose_wxyz_position(T_wc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, np.asarray(T_wc[:3, 3], dtype=np.float64)
 
 
+@dataclass
+class Viewpoint:
+    """Where the browser's camera starts, world frame: ``position`` and ``look_at`` [3] metres,
+    ``up`` [3] unit vector."""
+
+    position: np.ndarray
+    look_at: np.ndarray
+    up: np.ndarray
+
+
+def first_frame_viewpoint(T_wc0: np.ndarray, centers: np.ndarray, back: float = 0.5) -> Viewpoint:
+    """A view over the first camera's shoulder: looking along its optical axis at the median depth
+    of the map centres ``centers`` [N, 3] (world, metres) in front of it (1 m without any), up its
+    image-up (-y) direction, from ``back`` times that depth behind it and a fifth of that above.
+    ``T_wc0``: [4, 4] camera-to-world pose of the first frame."""
+    R, origin = T_wc0[:3, :3], T_wc0[:3, 3]
+    forward, up = R[:, 2], -R[:, 1]
+    depths = (centers - origin) @ forward if len(centers) else np.empty(0)
+    depths = depths[depths > 0]
+    depth = float(np.median(depths)) if len(depths) else 1.0
+    position = origin - back * depth * forward + 0.2 * back * depth * up
+    return Viewpoint(position, origin + depth * forward, up)
+
+
 def path_segments(T_wc: np.ndarray) -> np.ndarray:
     """[N - 1, 2, 3] float32 line segments joining consecutive camera centres of poses [N, 4, 4]."""
     centres = T_wc[:, :3, 3].astype(np.float32)

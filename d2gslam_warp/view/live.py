@@ -14,8 +14,9 @@ import time
 import numpy as np
 import viser
 
-from d2gslam_warp.view.content import dynamic_splats, path_segments, pose_wxyz_position, static_splats, tinted, visible
-from d2gslam_warp.view.server import CURRENT_COLOUR, ESTIMATED_COLOUR
+from d2gslam_warp.view.content import (dynamic_splats, first_frame_viewpoint, path_segments, pose_wxyz_position,
+                                       static_splats, tinted, visible)
+from d2gslam_warp.view.server import CURRENT_COLOUR, ESTIMATED_COLOUR, set_initial_camera
 
 
 class LiveView:
@@ -67,6 +68,8 @@ class LiveView:
         g = static_splats(slam.map.gaussians())
         scene.add_gaussian_splats("/map/static", g.centers, g.covariances, g.rgbs, g.opacities)
         poses = np.stack([T.detach().cpu().numpy().astype(np.float64) for T in slam.poses_wc])
+        if self.redraws == 0:
+            set_initial_camera(self.server, first_frame_viewpoint(poses[0], g.centers))
         now = float(slam.recent[-1].obs.timestamp - slam.first_timestamp) if slam.recent else 0.0
         if slam.dynamic is not None and len(slam.dynamic.map):
             d = visible(dynamic_splats(slam.dynamic.map.gaussians(), now), self.min_opacity)

@@ -11,7 +11,8 @@ Scene nodes (viser names):
   holding its input image (when the input folder is given; tinted red on moving pixels while
   the mask overlay is on).
 
-Controls: a frame slider (the dynamic map is sliced at that frame's time), play / pause, one
+Browsers start over the first camera's shoulder (``content.first_frame_viewpoint``), the scene's
+up direction that camera's image-up. Controls: a frame slider (the dynamic map is sliced at that frame's time), play / pause, one
 step back or forward, and visibility toggles for the static map, the dynamic map, the
 trajectories and the frustums, and the mask overlay.
 """
@@ -22,8 +23,8 @@ import threading
 import numpy as np
 import viser
 
-from d2gslam_warp.view.content import (RunView, Splats, dynamic_splats, path_segments, pose_wxyz_position,
-                                       static_splats, tinted, visible)
+from d2gslam_warp.view.content import (RunView, Splats, Viewpoint, dynamic_splats, first_frame_viewpoint, path_segments,
+                                       pose_wxyz_position, static_splats, tinted, visible)
 
 ESTIMATED_COLOUR = (255, 140, 0)
 """Estimated trajectory and frustums (RGB)."""
@@ -31,6 +32,13 @@ GROUND_TRUTH_COLOUR = (40, 170, 60)
 """Ground-truth trajectory (RGB)."""
 CURRENT_COLOUR = (30, 110, 255)
 """The chosen frame's frustum (RGB)."""
+
+
+def set_initial_camera(server: viser.ViserServer, view: Viewpoint) -> None:
+    """Start new browsers (and "reset view") at ``view``, with the scene's up direction its up."""
+    server.scene.set_up_direction(tuple(float(v) for v in view.up))
+    camera = server.initial_camera
+    camera.position, camera.look_at, camera.up = view.position, view.look_at, view.up
 
 
 class RunViewer:
@@ -57,7 +65,9 @@ class RunViewer:
         self.playing = False
         self.stopped = threading.Event()
         self.frame = 0
-        self.static_node = self.draw("/map/static", static_splats(view.maps.static))
+        splats = static_splats(view.maps.static)
+        set_initial_camera(server, first_frame_viewpoint(view.maps.poses_wc[0], splats.centers))
+        self.static_node = self.draw("/map/static", splats)
         self.dynamic_node = None
         self.current_node = None
         self.trajectory_nodes = self.draw_trajectories()

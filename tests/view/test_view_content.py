@@ -8,8 +8,8 @@ from run_dir import FRAMES, INTR, dynamic_gaussians, poses, write_inputs, write_
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.render import _torch_impl
 from d2gslam_warp.replay import load_run
-from d2gslam_warp.view.content import (MASK_TINT, dynamic_splats, gt_in_run_frame, path_segments, read_run_view,
-                                       static_splats, tinted, visible)
+from d2gslam_warp.view.content import (MASK_TINT, dynamic_splats, first_frame_viewpoint, gt_in_run_frame,
+                                       path_segments, read_run_view, static_splats, tinted, visible)
 
 
 def quat_matrix_np(q: np.ndarray) -> np.ndarray:
@@ -80,3 +80,19 @@ def test_an_input_folder_without_rgb_txt_is_named(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputError, match="rgb.txt"):
         read_run_view(load_run(run, "cpu"), run, tmp_path / "empty")
+
+
+def test_the_browser_starts_over_the_first_cameras_shoulder():
+    """A camera turned 90 degrees about world y and moved: the view looks along its optical axis at
+    the median depth of the points in front of it (the one behind is ignored), from half that depth
+    behind and a tenth above, with its image-up as up."""
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # optical axis +z_c -> world +x
+    T[:3, 3] = [1.0, 2.0, 3.0]
+    points = np.array([[3.0, 2.0, 3.0], [5.0, 2.5, 3.0], [4.0, 1.0, 4.0], [-1.0, 2.0, 3.0]])
+    view = first_frame_viewpoint(T, points)
+    np.testing.assert_allclose(view.look_at, [4.0, 2.0, 3.0])
+    np.testing.assert_allclose(view.up, [0.0, -1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(view.position, [1.0 - 1.5, 2.0 - 0.3, 3.0])
+    empty = first_frame_viewpoint(np.eye(4), np.empty((0, 3)))
+    np.testing.assert_allclose(empty.look_at, [0.0, 0.0, 1.0])
