@@ -1,0 +1,157 @@
+"""Benchmark of the whole pipeline: time per frame and stage, memory, map sizes and accuracy.
+
+Sequences (``--sequences``, comma-separated):
+
+* ``synthetic``: the synthetic dynamic sequence (seed 1, three movers) at ``--size``;
+* ``inserted``: two movers ray-cast into the TUM clip ``--tum`` (seed 0), resized to ``--size``;
+* ``tum``: the TUM clip itself, resized to ``--size``.
+
+Each runs through ``d2gslam run`` with its dataset's config (``configs/synthetic.yaml`` or
+``configs/tum.yaml``) and the ``--set`` overrides. Per frame (means over the frames after the
+first, as the paper's runtime table): motion separation, tracking (both stages), static mapping
+(keyframe expansion, optimisation and pruning, spread over all frames), dynamic modelling, dense
+bundle adjustment, their total and the frames per second it gives; peak GPU memory (torch's
+allocations, per run), the process's peak resident memory so far, static and dynamic Gaussians at
+the end; and from the same run ATE, whole-image
+PSNR of the final maps and mask IoU, so that speed and accuracy are read together.
+
+Prints a table and writes JSON (every run's full ``metrics.json`` included).
+
+Usage: ``python apps/bench_slam.py --device cuda:0 --size 640x480 --frames 60
+[--sequences synthetic,inserted,tum] [--tum ../shared/data/tum_fr1_xyz_37] [--set KEY=VALUE ...]
+[--work DIR] --out bench_slam.json``
+"""
+
+import argparse
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+import torch
+
+from d2gslam_warp.cli import parse_size, report
+from d2gslam_warp.config import load_config
+from d2gslam_warp.data.synthetic import generate_insert, generate_synthetic
+from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.errors import InputError
+from d2gslam_warp.run import run
+
+SEQUENCES = ("synthetic", "inserted", "tum")
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+STAGES = {"separation": "separation_ms", "tracking": "tracking_ms", "mapping": "mapping_ms",
+          "dynamic": "dynamic_ms", "dba": "dba_ms"}
+"""Table column -> ``metrics.json`` ``timings`` key."""
+TARGET_TOTAL_MS = 100.0
+TARGET_SEPARATION_MS = 10.0
+"""Issue targets per 640x480 frame on an H100."""
+
+
+def sequence_names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in SEQUENCES]
+    if unknown or not names:
+        what = f"unknown {unknown[0]!r}" if unknown else "none given"
+        raise InputError(f"--sequences: {what} (choose from {', '.join(SEQUENCES)})")
+    return names
+
+
+def prepare(name: str, args, work: Path, width: int, height: int) -> tuple[Path, str, list[str]]:
+    """The data folder, config file and extra overrides of one sequence."""
+    if name == "synthetic":
+        data = generate_synthetic(work / "synthetic", width, height, args.frames, seed=1, progress=False)
+        return data, "synthetic.yaml", []
+    tum = Path(args.tum)
+    if not (tum / "rgb.txt").is_file():
+        raise InputError(f"--tum {tum}: not a TUM folder (needed by the '{name}' sequence)")
+    k = open_tum_sequence(tum).intrinsics
+    scale = width / k.width
+    if round(k.height * scale) != height:
+        raise InputError(f"--size {width}x{height}: the '{name}' sequence is {k.width}x{k.height}; choose the same "
+                         "aspect ratio")
+    overrides = [f"data.scale={scale}", f"data.max_frames={args.frames}"]
+    if name == "inserted":
+        data = generate_insert(tum, work / "inserted", seed=0, objects=2, progress=False, max_frames=args.frames)
+        return data, "synthetic.yaml", overrides
+    return tum, "tum.yaml", overrides
+
+
+def row(name: str, metrics: dict) -> dict:
+    t = metrics["timings"]
+    stages = {column: t[key]["mean"] for column, key in STAGES.items()}
+    total = t["frame_ms"]["mean"]
+    return {"sequence": name, "frames": metrics["frames"], "size": metrics["size"], "ms": stages, "total_ms": total,
+            "total_ms_median": t["frame_ms"]["median"], "fps": 1000.0 / total if total > 0 else None,
+            "dynamic_ms_per_dynamic_frame": t["dynamic_ms_per_dynamic_frame"],
+            "gpu_peak_mib": metrics["memory"]["gpu_peak_mib"], "ram_peak_mib": metrics["memory"]["ram_peak_mib"],
+            "gaussians": metrics["gaussians"], "dynamic_gaussians": metrics["dynamic_gaussians"],
+            "keyframes": metrics["keyframes"], "ate_cm": 100.0 * metrics["ate_rmse_m"] if "ate_rmse_m" in metrics
+            else None, "psnr_db": metrics.get("render_psnr_db"), "mask_iou": metrics.get("mask_iou")}
+
+
+def bench(args) -> dict:
+    width, height = parse_size(args.size)
+    names = sequence_names(args.sequences)
+    if args.frames < 3:
+        raise InputError(f"--frames: at least 3, got {args.frames}")
+    load_config(None, args.set)  # a bad override is named before any data is generated
+    temporary = None if args.work else tempfile.TemporaryDirectory(prefix="bench_slam_")
+    work = Path(args.work or temporary.name)
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        prepared = {name: prepare(name, args, work / "data", width, height) for name in names}
+        rows, runs = [], {}
+        for name, (data, config_file, overrides) in prepared.items():
+            config = load_config(CONFIGS / config_file, [f"run.device={args.device}", *overrides, *args.set])
+            if args.device.startswith("cuda"):
+                torch.cuda.reset_peak_memory_stats(args.device)
+            metrics = run(config, data, work / "runs" / name)
+            rows.append(row(name, metrics))
+            runs[name] = metrics
+            print(f"{name}: {metrics['frames']} frames, {rows[-1]['total_ms']:.1f} ms per frame", file=sys.stderr)
+    finally:
+        if temporary is not None:
+            temporary.cleanup()
+    return {"device": args.device, "gpu": torch.cuda.get_device_name(args.device) if args.device.startswith("cuda")
+            else platform.processor() or platform.machine(), "size": [width, height], "frames": args.frames,
+            "overrides": list(args.set), "targets": {"total_ms": TARGET_TOTAL_MS, "separation_ms": TARGET_SEPARATION_MS},
+            "rows": rows, "metrics": runs}
+
+
+def cell(value, digits: int = 1) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def print_table(result: dict) -> None:
+    w, h = result["size"]
+    print(f"whole pipeline, {w}x{h}, {result['gpu']} ({result['device']}); ms per frame, means over frames 2..N"
+          + (f"; overrides: {' '.join(result['overrides'])}" if result["overrides"] else ""))
+    head = ["sequence", "frames", *STAGES, "total", "fps", "GPU MiB", "Gaussians", "dynamic G", "ATE cm", "PSNR dB",
+            "mask IoU"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for r in result["rows"]:
+        cells = [r["sequence"], str(r["frames"]), *(cell(r["ms"][s]) for s in STAGES), cell(r["total_ms"]),
+                 cell(r["fps"], 2), cell(r["gpu_peak_mib"], 0), str(r["gaussians"]), str(r["dynamic_gaussians"]),
+                 cell(r["ate_cm"], 2), cell(r["psnr_db"], 2), cell(r["mask_iou"], 3)]
+        print("| " + " | ".join(cells) + " |")
+    t = result["targets"]
+    print(f"targets at 640x480 on an H100: total <= {t['total_ms']:.0f} ms, separation <= {t['separation_ms']:.0f} ms")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--size", default="640x480")
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--sequences", default=",".join(SEQUENCES))
+    parser.add_argument("--tum", default="../shared/data/tum_fr1_xyz_37", help="TUM folder of 'inserted' and 'tum'")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override, repeatable")
+    parser.add_argument("--work", help="keep the generated data and run directories here (default: a temporary folder)")
+    parser.add_argument("--out", default="bench_slam.json")
+    args = parser.parse_args(argv)
+    return report("bench_slam", lambda: bench(args), print_table, args.out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

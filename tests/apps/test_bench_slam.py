@@ -1,0 +1,53 @@
+"""The pipeline benchmark: bad arguments are one-line errors; a tiny run's table agrees with its runs."""
+
+import json
+
+import pytest
+from conftest import load_app
+
+FEW = ["--set", "tracking.iterations=3", "--set", "mapping.iterations=3", "--set", "dynamic.iterations=3",
+       "--set", "run.progress=false"]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    return load_app("bench_slam")
+
+
+@pytest.mark.parametrize("argv, key", [(["--sequences", "synthetic,bonn"], "--sequences"),
+                                       (["--sequences", "tum", "--tum", "/nonexistent"], "--tum"),
+                                       (["--size", "64by48"], "--size"), (["--frames", "2"], "--frames"),
+                                       (["--set", "tracking.iterationz=3"], "tracking.iterationz")])
+def test_bad_arguments_exit_2_naming_the_flag(bench, tmp_path, capsys, argv, key):
+    out = tmp_path / "b.json"
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "4", "--sequences", "synthetic",
+                       "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0], err
+    assert not out.exists()
+
+
+def test_a_tum_size_of_another_aspect_ratio_is_refused(bench, tum_clip, tmp_path, capsys):
+    assert bench.main(["--device", "cpu", "--size", "64x64", "--frames", "4", "--sequences", "tum",
+                       "--tum", str(tum_clip), "--out", str(tmp_path / "b.json")]) == 2
+    assert "aspect ratio" in capsys.readouterr().err
+
+
+def test_a_short_run_reports_what_its_run_directory_measured(bench, tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "5", "--sequences", "synthetic",
+                       "--work", str(tmp_path / "work"), "--out", str(out), *FEW]) == 0
+    result = json.loads(out.read_text())
+    written = json.loads((tmp_path / "work" / "runs" / "synthetic" / "metrics.json").read_text())
+    (r,) = result["rows"]
+    t = written["timings"]
+    assert r["frames"] == 5 and r["size"] == [64, 48]
+    for column, key in bench.STAGES.items():
+        assert r["ms"][column] == pytest.approx(t[key]["mean"])
+    assert r["total_ms"] == pytest.approx(sum(r["ms"].values()))
+    assert r["fps"] == pytest.approx(1000.0 / r["total_ms"])
+    assert r["ate_cm"] == pytest.approx(100.0 * written["ate_rmse_m"])
+    assert r["psnr_db"] == written["render_psnr_db"] and r["mask_iou"] == written["mask_iou"]
+    assert r["gaussians"] == written["gaussians"] > 0 and r["gpu_peak_mib"] is None
+    table = capsys.readouterr().out
+    assert "| synthetic | 5 |" in table and f"{r['total_ms']:.1f}" in table
