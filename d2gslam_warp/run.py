@@ -14,7 +14,11 @@ was empty):
   time (whole image, and the moving region: ground-truth masks where the data has them, else the
   estimated ones), motion-mask IoU/precision/recall when the data has ground-truth masks
   (means over the frames with a visible mover), per-stage timings, Gaussian counts, frames processed,
-  the frames the second tracking stage ran on (``joint_tracking_frames``) and its median steps.
+  the frames the second tracking stage ran on (``joint_tracking_frames``) and its median steps,
+  peak memory and a memory timeline (``run_summary.memory_timeline``).
+
+While the run goes on, ``OUT/checkpoint/`` holds the last checkpoint (``io/checkpoint.py``) and
+the masks settled so far (``io/mask_store.py``); the finished run moves the masks and removes it.
 """
 
 import dataclasses
