@@ -79,10 +79,14 @@ class MaskStore:
         """Settle every frame and move the masks to ``OUT/masks``; returns that folder."""
         for index in sorted(self.recent):
             self.settle(index)
-        final = self.out / "masks"
-        if final.exists():  # left by an earlier attempt that failed after its masks were moved
+        final, staging = self.out / "masks", self.out / STAGING
+        staging.mkdir(parents=True, exist_ok=True)
+        if final.exists():  # an earlier attempt moved its masks there, then failed before the end
+            for old in final.iterdir():
+                if not (staging / old.name).exists():
+                    old.replace(staging / old.name)
             shutil.rmtree(final)
-        (self.out / STAGING).replace(final)
+        staging.replace(final)
         return final
 
     def read(self, index: int) -> np.ndarray:

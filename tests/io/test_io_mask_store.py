@@ -1,5 +1,7 @@
 """The run's mask store: masks settle to disk once revision cannot reach them, scores match numpy."""
 
+import copy
+
 import cv2
 import numpy as np
 import pytest
@@ -61,12 +63,25 @@ def test_scores_and_motion_counts_match_numpy_over_the_final_masks(tmp_path):
     assert store.frames_with_motion == sum(bool(m.any()) for m in masks)
 
 
-def test_finish_replaces_masks_left_by_an_earlier_failed_attempt(tmp_path):
-    (tmp_path / "masks").mkdir()
-    (tmp_path / "masks" / "stale.png").write_bytes(b"x")
-    store = MaskStore(tmp_path, np.arange(2, dtype=np.float64), pending=1)
-    masks, truths = random_masks(2, 3)
-    for k in range(2):
+def test_a_resumed_store_keeps_the_masks_an_earlier_attempt_moved_and_rewrites_its_own(tmp_path):
+    """An attempt reaches the end and moves its masks, then fails before its last files; the run
+    resumes from a checkpoint taken after frame 3: the masks of frames 0-1 (settled before the
+    checkpoint) stay, those of frames 2-5 are this attempt's."""
+    masks, truths = random_masks(6, 3)
+    store = MaskStore(tmp_path, np.arange(6, dtype=np.float64), pending=2)
+    for k in range(4):
+        store.add(k, masks[k], truths[k])
+    checkpoint = copy.deepcopy(store)
+    for k in range(4, 6):
         store.add(k, masks[k], truths[k])
     store.finish()
-    assert sorted(p.name for p in (tmp_path / "masks").iterdir()) == ["0.000000.png", "1.000000.png"]
+    again = [~m for m in masks]
+    for k in range(4, 6):
+        checkpoint.add(k, again[k], truths[k])
+    checkpoint.revise(4, again[4])
+    checkpoint.recent[2] = (again[2], None)
+    checkpoint.recent[3] = (again[3], None)
+    checkpoint.finish()
+    assert sorted(p.name for p in (tmp_path / "masks").iterdir()) == [f"{k:.6f}.png" for k in range(6)]
+    for k in range(6):
+        assert np.array_equal(checkpoint.read(k), masks[k] if k < 2 else again[k]), k
