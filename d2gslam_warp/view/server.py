@@ -12,9 +12,9 @@ Scene nodes (viser names):
   the mask overlay is on).
 
 Browsers start over the first camera's shoulder (``content.first_frame_viewpoint``), the scene's
-up direction that camera's image-up. Controls: a frame slider (the dynamic map is sliced at that frame's time), play / pause, one
-step back or forward, and visibility toggles for the static map, the dynamic map, the
-trajectories and the frustums, and the mask overlay.
+up direction that camera's image-up. Controls: a frame slider (the dynamic map is sliced at that
+frame's time), play / pause, one step back or forward, and visibility toggles for the static map,
+the dynamic map, the trajectories and the frustums, and the mask overlay.
 """
 
 import math
