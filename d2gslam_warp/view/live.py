@@ -89,5 +89,3 @@ class LiveView:
         """Redraw count and time, and their share of ``run_seconds`` (for metrics.json)."""
         return {"redraws": self.redraws, "seconds": self.seconds,
                 "share_of_run": self.seconds / run_seconds if run_seconds > 0 else 0.0}
-
-
