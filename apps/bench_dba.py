@@ -23,9 +23,9 @@ import time
 import torch
 
 from d2gslam_warp.cli import parse_size, report
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
 from d2gslam_warp.timing import synchronize
 from d2gslam_warp.tracking.dba import Correspondences, damped_step, normal_equations

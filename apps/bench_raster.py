@@ -28,6 +28,7 @@ import torch
 from d2gslam_warp.data.synthetic.generate import render_frame, synthetic_intrinsics
 from d2gslam_warp.data.synthetic.raycast import pixel_directions
 from d2gslam_warp.data.synthetic.scene import synthetic_scene
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.render import Camera, StaticGaussians, render
 
 WIDTH, HEIGHT = 640, 480
@@ -54,7 +55,7 @@ def depth_scene(stride: int, device: str) -> tuple[StaticGaussians, Camera]:
         colors=torch.tensor(rgb[v, u].reshape(-1, 3) / 255.0, **f32),
     )
     T_cw = torch.tensor(np.linalg.inv(T_wc), **f32)
-    return gaussians, Camera(T_cw, intr.fx, intr.fy, intr.cx, intr.cy, WIDTH, HEIGHT)
+    return gaussians, Camera(T_cw, intr)
 
 
 def random_scene(n: int, device: str) -> tuple[StaticGaussians, Camera]:
@@ -73,7 +74,7 @@ def random_scene(n: int, device: str) -> tuple[StaticGaussians, Camera]:
         opacity_logits=torch.randn(n, generator=g).to(**f32),
         colors=torch.rand(n, 3, generator=g).to(**f32),
     )
-    return gaussians, Camera(torch.eye(4, **f32), fx, fy, cx, cy, WIDTH, HEIGHT)
+    return gaussians, Camera(torch.eye(4, **f32), Intrinsics(fx, fy, cx, cy, WIDTH, HEIGHT))
 
 
 def leaves(g: StaticGaussians) -> list[torch.Tensor]:
@@ -100,13 +101,13 @@ def gsplat_step(g: StaticGaussians, cam: Camera, backward: bool):
     except ImportError:
         return None
     params = leaves(g) if backward else [g.means, g.log_scales, g.quats, g.opacity_logits, g.colors]
-    K = torch.tensor([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]], dtype=torch.float32,
-                     device=cam.T_cw.device)
+    k = cam.intrinsics
+    K = torch.tensor(k.K, dtype=torch.float32, device=cam.T_cw.device)
 
     def step():
         means, log_scales, quats, logits, colors = params
         rgbd, alphas, _ = rasterization(means, quats, torch.exp(log_scales), torch.sigmoid(logits), colors,
-                                        cam.T_cw[None], K[None], cam.width, cam.height, render_mode="RGB+ED")
+                                        cam.T_cw[None], K[None], k.width, k.height, render_mode="RGB+ED")
         if backward:
             (rgbd.sum() + alphas.sum()).backward()
     return step

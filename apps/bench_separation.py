@@ -42,7 +42,7 @@ from d2gslam_warp.resolution import area_at_resolution
 from d2gslam_warp.separation.hold import Hold
 from d2gslam_warp.separation.motion_mask import motion_mask
 from d2gslam_warp.separation.segmenter import make_segmenter
-from d2gslam_warp.timing import StageClock
+from d2gslam_warp.timing import Clock
 
 STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner", "carry")
 WARMUP = 3
@@ -100,14 +100,14 @@ def bench(args) -> dict:
             with torch.no_grad():
                 return render(obs.camera(T_cw), static.gaussians())
 
-        clock = StageClock(args.device)
+        clock = Clock(args.device, synchronise=True)
         held = hold.held()
         mask = motion_mask(obs, previous, T_pc, render_static, cfg, segmenter, held, clock)
         hold.remember(mask)
         record = {"frame": i, "detected": mask.detected, "generated": mask.detected or held is not None,
                   "ms": clock.ms, "total_ms": sum(clock.ms.values())}
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
-            record.update(mask_scores(mask.dynamic.cpu().numpy(), frame.motion_mask_gt))
+            record.update(mask_scores(mask.moving.cpu().numpy(), frame.motion_mask_gt))
         if i - 2 >= WARMUP:
             frames.append(record)
         previous = obs

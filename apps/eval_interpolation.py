@@ -109,10 +109,9 @@ def render_color(maps: RunMaps, T_wc: np.ndarray, time: float, device: str) -> T
     """Colour [H, W, 3] float32 RGB (unclamped) of the static and dynamic maps seen from the
     camera-to-world pose ``T_wc`` [4, 4], the dynamic Gaussians sliced at ``time`` (seconds since
     the dynamic map's origin)."""
-    k = maps.intrinsics
     T_cw = se3_inverse(torch.as_tensor(T_wc, dtype=torch.float32, device=device))
     with torch.no_grad():
-        return render(Camera(T_cw, k.fx, k.fy, k.cx, k.cy, k.width, k.height), maps.static, maps.dynamic, time).color
+        return render(Camera(T_cw, maps.intrinsics), maps.static, maps.dynamic, time).color
 
 
 def score_frame(maps: RunMaps, frame: Frame, T_wc: np.ndarray, time: float, device: str) -> dict[str, float]:

@@ -265,6 +265,9 @@ class RunConfig:
     seed: int = doc("Seed of every random choice (pixel subsampling, keyframe sampling).", 0)
     checkpoint_every: int = doc("Save the run's state to OUT/checkpoint every this many frames, for --resume "
                                 "after an interruption (0: never); the finished run removes it.", 10)
+    timings: bool = doc("Wait for the device around every timed stage, so that the per-stage times of "
+                        "metrics.json are the device's work; false lets the stages overlap on a GPU (the times "
+                        "are then launch times there; on the CPU they are exact either way).", True)
 
 
 @dataclass

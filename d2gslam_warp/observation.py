@@ -5,7 +5,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from d2gslam_warp.data.frame import Frame, Intrinsics
+from d2gslam_warp.data.frame import Frame
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.render.types import Camera
 
 
@@ -34,7 +35,16 @@ class Observation:
         depth = torch.from_numpy(frame.depth).to(device=device, dtype=torch.float32)
         return cls(frame.index, frame.timestamp, rgb, depth, intrinsics)
 
+    def state_dict(self) -> dict:
+        """The frame as tensors and numbers (checkpoints)."""
+        return {"index": self.index, "timestamp": self.timestamp, "rgb": self.rgb, "depth": self.depth,
+                "intrinsics": vars(self.intrinsics).copy()}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "Observation":
+        return cls(state["index"], state["timestamp"], state["rgb"], state["depth"],
+                   Intrinsics(**state["intrinsics"]))
+
     def camera(self, T_cw: Tensor) -> Camera:
         """The renderer's camera for this frame at world-to-camera pose ``T_cw`` [4, 4]."""
-        k = self.intrinsics
-        return Camera(T_cw, k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+        return Camera(T_cw, self.intrinsics)

@@ -15,10 +15,10 @@ import cv2
 import numpy as np
 import torch
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.tum import read_file_list, read_intrinsics_json
 from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.dynamic_npz import read_dynamic_npz
 from d2gslam_warp.io.image import write_image
@@ -74,11 +74,10 @@ def load_run(run_dir: str | Path, device: str) -> RunMaps:
 def render_frame(maps: RunMaps, index: int, time: float | None, device: str) -> tuple[np.ndarray, np.ndarray]:
     """Colour [H, W, 3] uint8 RGB and expected depth [H, W] float32 metres of frame ``index``'s
     pose, the dynamic Gaussians sliced at ``time`` (None: the frame's own time)."""
-    k = maps.intrinsics
     T_cw = se3_inverse(torch.as_tensor(maps.poses_wc[index], dtype=torch.float32, device=device))
     t = float(maps.timestamps[index] - maps.time_origin) if time is None else time
     with torch.no_grad():
-        out = render(Camera(T_cw, k.fx, k.fy, k.cx, k.cy, k.width, k.height), maps.static, maps.dynamic, t)
+        out = render(Camera(T_cw, maps.intrinsics), maps.static, maps.dynamic, t)
     color = (out.color.clamp(0, 1) * 255.0 + 0.5).to(torch.uint8).cpu().numpy()
     return color, out.expected_depth().cpu().numpy()
 

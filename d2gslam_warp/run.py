@@ -19,13 +19,14 @@ was empty):
 
 While the run goes on, ``OUT/checkpoint/`` holds the last checkpoint (``io/checkpoint.py``) and
 the masks settled so far (``io/mask_store.py``); the finished run moves the masks and removes it.
+The pipeline itself is ``pipeline.py``; this module reads it only through its view.
 """
 
-import dataclasses
 import json
 import shutil
 import statistics
 import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,21 +39,22 @@ from d2gslam_warp.data.tum import intrinsics_json
 from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
-from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
+from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores, render_quality
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.geometry.se3 import se3_inverse
-from d2gslam_warp.io.checkpoint import CHECKPOINT, RunState, load_checkpoint, save_checkpoint
+from d2gslam_warp.io.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from d2gslam_warp.io.dynamic_npz import write_dynamic_npz
 from d2gslam_warp.io.mask_store import MaskStore
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
-from d2gslam_warp.mapping.optimise import render_quality
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.pipeline import Pipeline
+from d2gslam_warp.pipeline_view import PipelineView
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import render
-from d2gslam_warp.run_summary import FrameStats, bundle_adjustment_summary, memory_timeline, timing_summary
-from d2gslam_warp.slam import StaticSlam
-from d2gslam_warp.timing import current_memory, peak_memory
+from d2gslam_warp.report import FrameStats
+from d2gslam_warp.run_summary import MaskTally, memory_timeline, timing_summary
+from d2gslam_warp.timing import peak_memory
 
 
 def check_output_dir(out: Path) -> None:
@@ -67,13 +69,15 @@ def check_frames(sequence: Sequence, progress: bool) -> None:
         pass
 
 
-def keyframe_render_quality(slam: StaticSlam, sequence: Sequence) -> dict:
+def keyframe_render_quality(view: PipelineView, sequence: Sequence, device: torch.device) -> dict:
     """Mean PSNR [dB] and depth L1 [m] of the final map rendered at every keyframe's pose (the
     images of retired keyframes are read again from the sequence)."""
-    def observation(kf):
-        return kf.obs or Observation.from_frame(sequence[kf.index], sequence.intrinsics, slam.device)
+    static = view.static_gaussians()
 
-    psnrs, l1s = zip(*(render_quality(slam.map, observation(kf), kf.T_cw) for kf in slam.keyframes))
+    def observation(kf):
+        return kf.obs or Observation.from_frame(sequence[kf.index], sequence.intrinsics, device)
+
+    psnrs, l1s = zip(*(render_quality(static, observation(kf), kf.T_cw) for kf in view.keyframes()))
     return {"keyframe_psnr_db": statistics.fmean(psnrs), "keyframe_depth_l1_m": statistics.fmean(l1s)}
 
 
@@ -91,20 +95,19 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
     return result
 
 
-def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.ndarray, masks: MaskStore,
-                           progress: bool) -> dict:
+def reconstruction_quality(view: PipelineView, sequence: Sequence, poses_wc: np.ndarray, masks: MaskStore,
+                           device: torch.device, progress: bool) -> dict:
     """Mean PSNR/SSIM of every frame rendered from the final static and dynamic maps at its pose
     and time (``eval/reconstruction.py``); the moving region is the ground-truth mask where the data
     has one, else the frame's estimated mask."""
-    static = slam.map.gaussians()
-    dynamic = slam.dynamic.map.gaussians() if slam.dynamic is not None and len(slam.dynamic.map) else None
-    device = slam.device
+    static = view.static_gaussians()
+    dynamic = view.dynamic_map() if view.dynamic_gaussians else None
     scores, truth_regions = [], 0
     for i, frame in enumerate(track(sequence, len(sequence), "rendering frames", enabled=progress)):
         obs = Observation.from_frame(frame, sequence.intrinsics, device)
         T_cw = se3_inverse(torch.as_tensor(poses_wc[i], dtype=torch.float32, device=device))
         with torch.no_grad():
-            out = render(obs.camera(T_cw), static, dynamic, slam.time_of(obs))
+            out = render(obs.camera(T_cw), static, dynamic, view.time_of(obs.timestamp))
         if frame.motion_mask_gt is not None:
             region, truth_regions = torch.from_numpy(frame.motion_mask_gt).to(device), truth_regions + 1
         else:
@@ -115,20 +118,53 @@ def reconstruction_quality(slam: StaticSlam, sequence: Sequence, poses_wc: np.nd
     return result
 
 
-def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool) -> RunState:
+@dataclass
+class RunState:
+    """What the run loop carries from one frame to the next, and checkpoints.
+
+    Attributes:
+        pipeline: the stages.
+        masks: the motion masks so far (the settled ones are files in ``OUT/checkpoint/masks``).
+        tally: the scores of the settled masks.
+        stats: the numbers of every frame processed.
+        online: mask scores of each frame as it was tracked (before any revision).
+        next_frame: index of the first frame not yet processed.
+    """
+
+    pipeline: Pipeline
+    masks: MaskStore
+    tally: MaskTally = field(default_factory=MaskTally)
+    stats: list[FrameStats] = field(default_factory=list)
+    online: list[dict] = field(default_factory=list)
+    next_frame: int = 0
+
+    def state_dict(self) -> dict:
+        return {"next_frame": self.next_frame, "pipeline": self.pipeline.state_dict(),
+                "masks": self.masks.state_dict(), "tally": self.tally.state_dict(),
+                "stats": [s.state_dict() for s in self.stats], "online": list(self.online)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.next_frame = state["next_frame"]
+        self.pipeline.load_state_dict(state["pipeline"])
+        self.masks.load_state_dict(state["masks"])
+        self.tally.load_state_dict(state["tally"])
+        self.stats = [FrameStats(**s) for s in state["stats"]]
+        self.online = list(state["online"])
+
+
+def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool) -> tuple[RunState, str]:
     """A fresh run state, or (``resume``) the one in ``out``'s checkpoint (which must have been
-    written with the same config, progress lines aside)."""
-    config_yaml = dump_config(dataclasses.replace(config, run=dataclasses.replace(config.run, progress=True)))
+    written with the same config, progress lines aside); and the config text checkpoints carry."""
+    config_yaml = dump_config(replace(config, run=replace(config.run, progress=True)))
+    if not resume:
+        check_output_dir(out)
+    elif not out.is_dir():
+        raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
+    pipeline = Pipeline(config, config.run.device)
+    state = RunState(pipeline, MaskStore(out, sequence.timestamps, pipeline.view().revision_window))
     if resume:
-        if not out.is_dir():
-            raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
-        state = load_checkpoint(out, config_yaml)
-        state.masks.out = out  # the run directory may have moved since the checkpoint
-        return state
-    check_output_dir(out)
-    slam = StaticSlam(config, config.run.device)
-    masks = MaskStore(out, sequence.timestamps, slam.recent.maxlen)
-    return RunState(slam, [], masks, [], 0, config_yaml)
+        state.load_state_dict(load_checkpoint(out, config_yaml))
+    return state, config_yaml
 
 
 def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False, viewer=None) -> dict:
@@ -144,66 +180,74 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     out = Path(out_dir)
     check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
-    state = start_or_resume(config, sequence, out, resume)
+    state, config_yaml = start_or_resume(config, sequence, out, resume)
     if state.next_frame > len(sequence):
         raise InputError(f"{out / CHECKPOINT}: {state.next_frame} frames done, but {data_dir} has {len(sequence)}")
     check_frames(sequence, config.run.progress)
-    slam, reports, masks, online = state.slam, state.reports, state.masks, state.online
+    pipeline, view, masks = state.pipeline, state.pipeline.view(), state.masks
     device = torch.device(config.run.device)
     todo = range(state.next_frame, len(sequence))
     frames = track((sequence[i] for i in todo), len(todo), "slam", enabled=config.run.progress,
-                   status=lambda: f"{len(slam.map)} Gaussians, {len(slam.keyframes)} keyframes, "
-                                  f"tracking loss {reports[-1].tracking_loss:.4f}")
+                   status=lambda: f"{view.gaussians} Gaussians, {view.keyframe_count} keyframes, "
+                                  f"tracking loss {state.stats[-1].tracking_loss:.4f}")
     every = config.run.checkpoint_every
     loop_start = time.perf_counter()
     for i, frame in zip(todo, frames):
-        report = slam.process(Observation.from_frame(frame, sequence.intrinsics, config.run.device))
+        report = pipeline.process(Observation.from_frame(frame, sequence.intrinsics, device))
         for j, revised in report.revised.items():
             masks.revise(j, revised.cpu().numpy())
-        masks.add(i, report.dynamic.cpu().numpy(), frame.motion_mask_gt)
-        reports.append(FrameStats.of(report, *current_memory(device)))
+        state.tally.add(masks.add(i, report.mask.cpu().numpy(), frame.motion_mask_gt))
+        state.stats.append(report.stats)
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
-            online.append(mask_scores(masks.latest(), frame.motion_mask_gt))
+            state.online.append(mask_scores(masks.latest(), frame.motion_mask_gt))
         if every and (i + 1) % every == 0 and i + 1 < len(sequence):
             state.next_frame = i + 1
-            save_checkpoint(out, state)
+            save_checkpoint(out, state.state_dict(), config_yaml)
         if viewer is not None:
-            viewer.offer(slam, frame.rgb, masks.latest(), force=i + 1 == len(sequence))
+            viewer.offer(view, frame.rgb, masks.latest(), force=i + 1 == len(sequence))
     loop_s = time.perf_counter() - loop_start
     t_final = time.perf_counter()
-    final = slam.finish()
+    final = pipeline.finish()
     final_ms = (time.perf_counter() - t_final) * 1e3
-    poses_wc = np.stack([T.cpu().numpy().astype(np.float64) for T in slam.poses_wc])
-    failures = [i for i, r in enumerate(reports) if r.tracking_failed]
-    joint_steps = [r.joint_iterations for r in reports if r.joint_iterations is not None]
-    masks.finish()
-    metrics = {"frames": len(sequence), "keyframes": len(slam.keyframes), "gaussians": len(slam.map),
-               "dynamic_gaussians": reports[-1].dynamic_gaussians,
+    poses_wc = view.poses_wc().cpu().numpy().astype(np.float64)
+    stats = state.stats
+    failures = [i for i, s in enumerate(stats) if s.tracking_failed]
+    joint_steps = [s.joint_iterations for s in stats if s.joint_iterations is not None]
+    state.tally.add(masks.finish())
+    metrics = {"frames": len(sequence), "keyframes": view.keyframe_count, "gaussians": view.gaussians,
+               "dynamic_gaussians": stats[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "tracking_failure_frames": failures,
-               "gaussians_max": max(r.gaussians for r in reports), "device": config.run.device,
+               "gaussians_max": max(s.gaussians for s in stats), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
-               "frames_with_motion": masks.frames_with_motion,
+               "frames_with_motion": state.tally.frames_with_motion,
                "joint_tracking_frames": len(joint_steps),
                "joint_tracking_steps_median": statistics.median(joint_steps) if joint_steps else 0}
-    metrics.update(mean_mask_scores(masks.scores))
-    metrics.update({f"{key}_online": value for key, value in mean_mask_scores(online).items() if key != "mask_frames"})
+    metrics.update(mean_mask_scores(state.tally.scores))
+    online = mean_mask_scores(state.online)
+    metrics.update({f"{key}_online": value for key, value in online.items() if key != "mask_frames"})
     metrics.update(trajectory_metrics(sequence, poses_wc))
-    metrics.update(keyframe_render_quality(slam, sequence))
-    metrics.update(reconstruction_quality(slam, sequence, poses_wc, masks, config.run.progress))
-    metrics["dba"] = bundle_adjustment_summary(slam, final, final_ms)
-    metrics["timings"] = timing_summary(reports)
-    metrics["memory"] = peak_memory(device) | {"timeline": memory_timeline(reports)}
+    metrics.update(keyframe_render_quality(view, sequence, device))
+    metrics.update(reconstruction_quality(view, sequence, poses_wc, masks, device, config.run.progress))
+    metrics["dba"] = view.bundle_adjustment_summary(final, final_ms)
+    metrics["timings"] = timing_summary(stats) | {"synchronised": config.run.timings}
+    metrics["memory"] = peak_memory(device, [s.ram_mib for s in stats]) | {"timeline": memory_timeline(stats)}
     if viewer is not None:
         metrics["viewer"] = viewer.summary(loop_s)
+    write_run_directory(out, config, sequence, poses_wc, view, metrics)
+    return metrics
+
+
+def write_run_directory(out: Path, config: Config, sequence: Sequence, poses_wc: np.ndarray, view: PipelineView,
+                        metrics: dict) -> None:
+    """Write the run directory's files (module docstring) and remove the checkpoint."""
     (out / "map").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", dump_config(config))
     write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
     write_text_atomic(out / "intrinsics.json", intrinsics_json(sequence.intrinsics))
-    m = slam.map
-    write_gaussians_ply(out / "map" / "static.ply", m.means, m.log_scales, m.quats, m.opacity_logits, m.colors)
-    if slam.dynamic is not None:
-        write_dynamic_npz(out / "map" / "dynamic.npz", slam.dynamic.map.gaussians(), slam.first_timestamp)
+    g = view.static_gaussians()
+    write_gaussians_ply(out / "map" / "static.ply", g.means, g.log_scales, g.quats, g.opacity_logits, g.colors)
+    if view.dynamic_enabled:
+        write_dynamic_npz(out / "map" / "dynamic.npz", view.dynamic_map(), view.first_timestamp)
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
     shutil.rmtree(out / CHECKPOINT.parent, ignore_errors=True)
-    return metrics

@@ -1,108 +1,68 @@
-"""What a run keeps of each frame, and the summaries of ``metrics.json`` built from it."""
+"""The summaries of ``metrics.json`` built from the per-frame statistics and the settled masks."""
 
 import statistics
-from dataclasses import dataclass
 
-from d2gslam_warp.slam import FrameReport, StaticSlam
-from d2gslam_warp.tracking.adjust import Adjustment
-
-STAGES = ("separation_ms", "tracking_ms", "mapping_ms", "dynamic_ms", "dba_ms")
-"""The pipeline stages timed on every frame (``FrameReport``)."""
+from d2gslam_warp.eval.masks import mask_scores
+from d2gslam_warp.io.mask_store import SettledMask
+from d2gslam_warp.report import STAGES, FrameStats
 
 MEMORY_SAMPLES = 50
 """Largest number of frames in the memory timeline of ``metrics.json``."""
 
 
-@dataclass(frozen=True)
-class FrameStats:
-    """The numbers of one frame's ``FrameReport`` (its tensors left out, so that a long run does
-    not hold a mask per frame), and the memory held after it.
+class MaskTally:
+    """Scores of the settled masks: against the ground truth where it shows a mover (in frame
+    order of settling), and how many frames hold moving content."""
 
-    Attributes:
-        keyframe, separation_ms, tracking_ms, mapping_ms, dynamic_ms, dba_ms, separation_stages,
-            tracking_loss, tracking_failed, gaussians, dynamic_gaussians: as in ``FrameReport``.
-        dynamic_mapped: the frame updated the dynamic map.
-        joint_iterations: steps of the second tracking stage (None: it did not run).
-        ram_mib: resident memory of the process after the frame, MiB (None: unknown).
-        gpu_mib: memory torch held allocated on the GPU after the frame, MiB (None: CPU run).
-    """
+    def __init__(self):
+        self.scores: list[dict[str, float]] = []
+        self.frames_with_motion = 0
 
-    keyframe: bool
-    separation_ms: float
-    tracking_ms: float
-    mapping_ms: float
-    dynamic_ms: float
-    dba_ms: float
-    separation_stages: dict[str, float]
-    tracking_loss: float
-    tracking_failed: bool
-    gaussians: int
-    dynamic_gaussians: int
-    dynamic_mapped: bool
-    joint_iterations: int | None
-    ram_mib: float | None
-    gpu_mib: float | None
+    def add(self, settled: list[SettledMask]) -> None:
+        for s in settled:
+            if s.truth is not None and s.truth.any():
+                self.scores.append(mask_scores(s.mask, s.truth))
+            self.frames_with_motion += bool(s.mask.any())
 
-    @classmethod
-    def of(cls, r: FrameReport, ram_mib: float | None, gpu_mib: float | None) -> "FrameStats":
-        return cls(r.keyframe, r.separation_ms, r.tracking_ms, r.mapping_ms, r.dynamic_ms, r.dba_ms,
-                   dict(r.separation_stages), r.tracking_loss, r.tracking_failed, r.gaussians,
-                   r.dynamic_gaussians, r.dynamic_update is not None,
-                   r.joint.iterations if r.joint is not None else None, ram_mib, gpu_mib)
+    def state_dict(self) -> dict:
+        return {"scores": list(self.scores), "frames_with_motion": self.frames_with_motion}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.scores = list(state["scores"])
+        self.frames_with_motion = state["frames_with_motion"]
 
 
-def frame_ms(report: FrameStats) -> float:
-    """Wall time of one frame over all stages, milliseconds."""
-    return report.separation_ms + report.tracking_ms + report.mapping_ms + report.dynamic_ms + report.dba_ms
+def mean_median(values: list[float]) -> dict:
+    """``{"mean": ..., "median": ...}`` of ``values`` (zeros for none)."""
+    return {"mean": statistics.fmean(values) if values else 0.0,
+            "median": statistics.median(values) if values else 0.0}
 
 
-def bundle_adjustment_summary(slam: StaticSlam, final: Adjustment | None, final_ms: float) -> dict:
-    """What dense bundle adjustment did over the run: windows, edges, and the final pass."""
-    local = [a for a in slam.adjustments if a.report is not None]
-    reductions = [1.0 - a.report.final_cost / a.report.initial_cost for a in local if a.report.initial_cost > 0]
-    out = {"enabled": slam.config.dba.enabled, "windows": len(local),
-           "edges": len(slam.adjuster.graph.edges) if slam.adjuster is not None else 0,
-           "window_cost_reduction_median": statistics.median(reductions) if reductions else None}
-    if final is not None and final.report is not None:
-        r = final.report
-        out["final"] = {"keyframes": final.nodes, "edges": final.edges, "iterations": r.iterations,
-                        "accepted": r.accepted, "initial_cost": r.initial_cost, "final_cost": r.final_cost,
-                        "pixels": r.pixels, "ms": final_ms}
-    return out
-
-
-def timing_summary(reports: list[FrameStats]) -> dict:
+def timing_summary(stats: list[FrameStats]) -> dict:
     """Per-stage wall times in milliseconds (mean and median over frames after the first; for each
-    separation stage, over the frames it ran in)."""
-    later = reports[1:] or reports
-    out = {}
-    for stage in STAGES:
-        values = [getattr(r, stage) for r in later]
-        out[stage] = {"mean": statistics.fmean(values), "median": statistics.median(values)}
-    windows = [r.dba_ms for r in later if r.keyframe]
-    out["dba_ms_per_keyframe"] = {"mean": statistics.fmean(windows) if windows else 0.0,
-                                  "median": statistics.median(windows) if windows else 0.0, "keyframes": len(windows)}
-    dynamic = [r.dynamic_ms for r in later if r.dynamic_mapped]
-    out["dynamic_ms_per_dynamic_frame"] = {"mean": statistics.fmean(dynamic) if dynamic else 0.0,
-                                           "median": statistics.median(dynamic) if dynamic else 0.0,
-                                           "frames": len(dynamic)}
-    totals = [frame_ms(r) for r in later]
-    out["frame_ms"] = {"mean": statistics.fmean(totals), "median": statistics.median(totals)}
-    out["first_frame_ms"] = frame_ms(reports[0])
-    stages: dict[str, list[float]] = {}
-    for r in later:
-        for name, ms in r.separation_stages.items():
-            stages.setdefault(name, []).append(ms)
-    out["separation_stages_ms"] = {name: {"mean": statistics.fmean(v), "median": statistics.median(v), "frames": len(v)}
-                                   for name, v in stages.items()}
+    part of separation, over the frames it ran in)."""
+    later = stats[1:] or stats
+    out = {f"{stage}_ms": mean_median([s.stage_ms(stage) for s in later]) for stage in STAGES}
+    windows = [s.stage_ms("dba") for s in later if s.keyframe]
+    out["dba_ms_per_keyframe"] = mean_median(windows) | {"keyframes": len(windows)}
+    dynamic = [s.stage_ms("dynamic") for s in later if s.dynamic_mapped]
+    out["dynamic_ms_per_dynamic_frame"] = mean_median(dynamic) | {"frames": len(dynamic)}
+    out["frame_ms"] = mean_median([s.total_ms() for s in later])
+    out["first_frame_ms"] = stats[0].total_ms()
+    parts: dict[str, list[float]] = {}
+    for s in later:
+        for name, ms in s.ms.items():
+            if name.startswith("separation."):
+                parts.setdefault(name.removeprefix("separation."), []).append(ms)
+    out["separation_stages_ms"] = {name: mean_median(v) | {"frames": len(v)} for name, v in parts.items()}
     return out
 
 
-def memory_timeline(reports: list[FrameStats]) -> list[dict]:
+def memory_timeline(stats: list[FrameStats]) -> list[dict]:
     """Memory and map sizes after at most ``MEMORY_SAMPLES`` evenly spaced frames, the last one
     included: ``frame`` (index), ``ram_mib``, ``gpu_mib``, ``gaussians``, ``dynamic_gaussians``."""
-    n = len(reports)
+    n = len(stats)
     count = min(n, MEMORY_SAMPLES)
     frames = sorted({round(k * (n - 1) / max(count - 1, 1)) for k in range(count)})
-    return [{"frame": i, "ram_mib": reports[i].ram_mib, "gpu_mib": reports[i].gpu_mib,
-             "gaussians": reports[i].gaussians, "dynamic_gaussians": reports[i].dynamic_gaussians} for i in frames]
+    return [{"frame": i, "ram_mib": stats[i].ram_mib, "gpu_mib": stats[i].gpu_mib,
+             "gaussians": stats[i].gaussians, "dynamic_gaussians": stats[i].dynamic_gaussians} for i in frames]

@@ -30,11 +30,10 @@ BLOCK_RESOLUTION = 8
 def rendered_views(maps: RunMaps, device: str, progress: bool):
     """Yield ``(T_cw, depth, color)`` of every frame: [4, 4] float64 world-to-camera, [H, W]
     float32 metres (0 where the static map covers less than MIN_ALPHA), [H, W, 3] float32 in [0, 1]."""
-    k = maps.intrinsics
     for i in track(range(len(maps.poses_wc)), len(maps.poses_wc), "fusing rendered depth", enabled=progress):
         T_cw = se3_inverse(torch.as_tensor(maps.poses_wc[i], dtype=torch.float32, device=device))
         with torch.no_grad():
-            out = render(Camera(T_cw, k.fx, k.fy, k.cx, k.cy, k.width, k.height), maps.static)
+            out = render(Camera(T_cw, maps.intrinsics), maps.static)
         depth = torch.where(out.alpha >= MIN_ALPHA, out.expected_depth(), torch.zeros_like(out.depth))
         yield (np.linalg.inv(maps.poses_wc[i]), depth.cpu().numpy().astype(np.float32),
                out.color.clamp(0, 1).cpu().numpy().astype(np.float32))
@@ -58,8 +57,7 @@ def fuse_static_map(maps: RunMaps, voxel: float, depth_max: float, device: str =
         attr_names=("tsdf", "weight", "color"), attr_dtypes=(o3d.core.float32, o3d.core.float32, o3d.core.float32),
         attr_channels=((1), (1), (3)), voxel_size=voxel, block_resolution=BLOCK_RESOLUTION, block_count=50000,
         device=cpu)
-    k = maps.intrinsics
-    K = o3d.core.Tensor(np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]]))
+    K = o3d.core.Tensor(maps.intrinsics.K)
     for T_cw, depth, color in rendered_views(maps, device, progress):
         if not (depth > 0).any():
             continue

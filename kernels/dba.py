@@ -27,6 +27,8 @@ lower the cost by pushing hard pixels out of view.
 
 import warp as wp
 
+from .camera import PinholeCamera
+
 BLOCK = 12
 """Parameters of one edge: the twist of its source keyframe, then that of its target."""
 HESSIAN_ENTRIES = BLOCK * (BLOCK + 1) // 2
@@ -63,16 +65,17 @@ def residual_kernel(
     edge: wp.array(dtype=wp.int32),  # [P] index of the pixel's edge
     T_wc_src: wp.array(dtype=wp.mat44),  # [E] camera-to-world pose of each edge's keyframe i
     T_cw_dst: wp.array(dtype=wp.mat44),  # [E] world-to-camera pose of each edge's keyframe j
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
+    camera: PinholeCamera,  # intrinsics of both keyframes' pixel grid (fx, fy, cx, cy read)
     xi_src: wp.array(dtype=wp.spatial_vector),  # [P] perturbation of T_wc_i (zeros)
     xi_dst: wp.array(dtype=wp.spatial_vector),  # [P] perturbation of T_wc_j (zeros)
     residual: wp.array(dtype=wp.vec2),  # out [P] p~ - projection, pixels; zero where invalid
     valid: wp.array(dtype=wp.int32),  # out [P] 1 where the point lies in front of camera j
 ):
     p = wp.tid()
+    fx = camera.fx
+    fy = camera.fy
+    cx = camera.cx
+    cy = camera.cy
     e = edge[p]
     uv = pixels[p]
     z = depth[p]

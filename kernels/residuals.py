@@ -23,20 +23,23 @@ The paper's R_p is the magnitude.
 
 import warp as wp
 
+from .camera import PinholeCamera
+
 
 @wp.kernel(enable_backward=False)
 def geometric_residual_kernel(
     depth: wp.array2d(dtype=wp.float32),  # [H, W] current depth, metres, 0 = none
     depth_prev: wp.array2d(dtype=wp.float32),  # [H, W] previous depth, metres, 0 = none
     T_pc: wp.mat44,  # current camera -> previous camera
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
+    camera: PinholeCamera,  # intrinsics of both images (fx, fy, cx, cy read)
     residual: wp.array2d(dtype=wp.float32),  # out [H, W] D_prev(pi(x)) - z_prev, metres; 0 where invalid
     valid: wp.array2d(dtype=wp.uint8),  # out [H, W] 1 where the residual exists
 ):
     y, x = wp.tid()
+    fx = camera.fx
+    fy = camera.fy
+    cx = camera.cx
+    cy = camera.cy
     residual[y, x] = 0.0
     valid[y, x] = wp.uint8(0)
     z = depth[y, x]

@@ -3,8 +3,8 @@
 
 import torch
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import StaticGaussians, render
 

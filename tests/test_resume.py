@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-
 from pathlib import Path
 
 import numpy as np
@@ -91,3 +90,19 @@ def test_resume_needs_a_checkpoint_and_the_same_config(mover_synthetic, tmp_path
     (tmp_path / "empty").mkdir()
     assert_one_line_error(d2gslam("run", "--config", REPO_ROOT / REPO_CONFIG, "--data", mover_synthetic, "--out",
                                   tmp_path / "empty", "--resume"), "no checkpoint")
+
+
+def test_a_checkpoint_of_another_format_version_is_one_line_exit_2(mover_synthetic, tmp_path):
+    """A checkpoint written by an incompatible version: one line naming the file and both
+    versions, exit status 2, nothing written."""
+    import torch
+
+    from d2gslam_warp.io.checkpoint import FORMAT_VERSION
+
+    out = tmp_path / "out"
+    (out / CHECKPOINT).parent.mkdir(parents=True)
+    torch.save({"format_version": FORMAT_VERSION + 1, "state": {}}, out / CHECKPOINT)
+    result = d2gslam("run", "--config", REPO_ROOT / REPO_CONFIG, "--data", mover_synthetic, "--out", out, "--resume")
+    assert_one_line_error(result, f"checkpoint format {FORMAT_VERSION + 1}, this version of d2gslam reads format")
+    assert str(out / CHECKPOINT) in result.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint"]

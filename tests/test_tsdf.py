@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from test_cli import assert_one_line_error, d2gslam
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.tum import intrinsics_json
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_tum_trajectory
 

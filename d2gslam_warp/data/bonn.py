@@ -10,11 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from d2gslam_warp.data.frame import Intrinsics, Sequence
+from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.geometry.camera import Intrinsics
 
 BONN_CAMERA = Intrinsics(542.822841, 542.576870, 315.593520, 237.756098, 640, 480,
-                         (0.039903, -0.099343, -0.000730, -0.000144, 0.0))
+                         distortion=(0.039903, -0.099343, -0.000730, -0.000144, 0.0))
 """The published calibration of the Bonn RGB-D Dynamic dataset's colour camera (640x480)."""
 
 T_ROS = np.array([[-1.0, 0, 0, 0], [0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])

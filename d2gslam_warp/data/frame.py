@@ -1,50 +1,14 @@
-"""The data types every reader produces: camera intrinsics, one RGB-D frame, a lazy sequence."""
+"""The data types every reader produces: one RGB-D frame and a lazy sequence (with its
+:class:`~d2gslam_warp.geometry.camera.Intrinsics`)."""
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from d2gslam_warp.errors import InputError
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels, pixel centres at integer coordinates.
-
-    ``distortion`` holds OpenCV coefficients (k1, k2, p1, p2, k3) of the original images, or is
-    empty; readers report it, they do not undistort.
-    """
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    distortion: tuple[float, ...] = ()
-
-    def __post_init__(self):
-        if not (self.fx > 0 and self.fy > 0):
-            raise InputError(f"intrinsics: fx and fy must be positive, got fx={self.fx} fy={self.fy}")
-        if not (self.width > 0 and self.height > 0):
-            raise InputError(f"intrinsics: width and height must be positive, got {self.width}x{self.height}")
-
-    @property
-    def K(self) -> np.ndarray:
-        """[3, 3] float64 camera matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def resized(self, width: int, height: int) -> "Intrinsics":
-        """Intrinsics of the same camera after resizing its images to ``width`` x ``height``.
-
-        With pixel centres at integer coordinates, a pixel edge at -0.5 stays at -0.5, so
-        ``cx' = (cx + 0.5) * sx - 0.5`` with ``sx = width / self.width`` (likewise for y).
-        """
-        sx, sy = width / self.width, height / self.height
-        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
-                       cy=(self.cy + 0.5) * sy - 0.5, width=width, height=height)
+from d2gslam_warp.geometry.camera import Intrinsics
 
 
 @dataclass

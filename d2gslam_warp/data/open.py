@@ -4,8 +4,9 @@ from pathlib import Path
 
 from d2gslam_warp.config import CameraConfig, DataConfig
 from d2gslam_warp.data.bonn import open_bonn_sequence
-from d2gslam_warp.data.frame import Intrinsics, Sequence
+from d2gslam_warp.data.frame import Sequence
 from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.geometry.camera import Intrinsics
 
 
 def intrinsics_from_config(camera: CameraConfig) -> Intrinsics | None:
@@ -13,7 +14,7 @@ def intrinsics_from_config(camera: CameraConfig) -> Intrinsics | None:
     if camera.fx is None:
         return None
     return Intrinsics(camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height,
-                      tuple(camera.distortion))
+                      distortion=tuple(camera.distortion))
 
 
 def open_sequence(folder: str | Path, data: DataConfig, camera: CameraConfig) -> Sequence:

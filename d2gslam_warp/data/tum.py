@@ -18,13 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from d2gslam_warp.data.association import associate_timestamps
-from d2gslam_warp.data.frame import FrameRecord, Intrinsics, Sequence, read_rgb
+from d2gslam_warp.data.frame import FrameRecord, Sequence, read_rgb
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.interpolation import interpolate_poses
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 
 TUM_CAMERAS: dict[str, Intrinsics] = {
-    "freiburg1": Intrinsics(517.3, 516.5, 318.6, 255.3, 640, 480, (0.2624, -0.9531, -0.0054, 0.0026, 1.1633)),
+    "freiburg1": Intrinsics(517.3, 516.5, 318.6, 255.3, 640, 480,
+                            distortion=(0.2624, -0.9531, -0.0054, 0.0026, 1.1633)),
     "freiburg2": Intrinsics(520.9, 521.0, 325.1, 249.7, 640, 480),
     "freiburg3": Intrinsics(535.4, 539.2, 320.1, 247.6, 640, 480),
 }
@@ -75,7 +77,7 @@ def read_intrinsics_json(path: Path) -> Intrinsics:
         data = json.loads(path.read_text())
         return Intrinsics(float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]),
                           int(data["width"]), int(data["height"]),
-                          tuple(float(d) for d in data.get("distortion", ())))
+                          distortion=tuple(float(d) for d in data.get("distortion", ())))
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: invalid intrinsics file ({type(exc).__name__}: {exc})") from None
 

@@ -14,7 +14,7 @@ the distance from a point to the nearest sample of the other surface:
 
 import numpy as np
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 
 
 def sample_points(vertices: np.ndarray, triangles: np.ndarray, samples: int, seed: int = 0) -> np.ndarray:

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from d2gslam_warp.data.frame import Frame, Intrinsics, Sequence
+from d2gslam_warp.data.frame import Frame, Sequence
+from d2gslam_warp.geometry.camera import Intrinsics
 
 COARSEST_ROWS = 120
 """Pyramid levels are chosen so the coarsest has about this many rows (Open3D's default pyramid

@@ -6,9 +6,13 @@ region)."""
 import math
 import statistics
 
+import torch
 from torch import Tensor
 
-from d2gslam_warp.eval.image import psnr, ssim, ssim_masked
+from d2gslam_warp.eval.image import psnr, ssim_masked
+from d2gslam_warp.losses import depth_l1, ssim
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render import StaticGaussians, render
 
 KEYS = ("psnr_db", "ssim", "dynamic_psnr_db", "dynamic_ssim", "static_psnr_db", "static_ssim")
 
@@ -39,3 +43,11 @@ def mean_scores(per_frame: list[dict[str, float]], prefix: str = "render_") -> d
         out[prefix + key] = statistics.fmean(values) if values else None
     out[prefix + "dynamic_frames"] = sum(math.isfinite(s["dynamic_psnr_db"]) for s in per_frame)
     return out
+
+
+def render_quality(static: StaticGaussians, obs: Observation, T_cw: Tensor) -> tuple[float, float]:
+    """(PSNR dB, depth L1 m) of the static Gaussians rendered at world-to-camera ``T_cw`` [4, 4]
+    against the frame ``obs``, over the whole image and its valid depth."""
+    with torch.no_grad():
+        out = render(obs.camera(T_cw), static)
+    return float(psnr(out.color.clamp(0, 1), obs.rgb)), float(depth_l1(out.expected_depth(), obs.depth))

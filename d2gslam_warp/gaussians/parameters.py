@@ -60,3 +60,13 @@ class GaussianParameters:
         taken = {field: getattr(self, field).detach()[mask] for field in (*self.SHAPES, *self.TAGS)}
         self.keep(~mask)
         return taken
+
+    def state_dict(self) -> dict[str, Tensor]:
+        """Every field and tag, detached (checkpoints)."""
+        return {name: getattr(self, name).detach() for name in (*self.SHAPES, *self.TAGS)}
+
+    def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        for field in self.SHAPES:
+            setattr(self, field, state[field].to(self.device).contiguous().requires_grad_(True))
+        for tag in self.TAGS:
+            setattr(self, tag, state[tag].to(self.device))

@@ -1,12 +1,66 @@
-"""Pinhole camera: projection of camera-frame points and back-projection of depth maps.
+"""Pinhole camera: its intrinsics, projection of camera-frame points, back-projection of depth maps.
 
 Camera frame: x right, y down, z forward, metres. Pixels are (u, v) = (column, row) with pixel
 centres at integer coordinates. ``K`` is the 3x3 intrinsic matrix ``[[fx, s, cx], [0, fy, cy],
 [0, 0, 1]]`` in pixels (the skew ``s`` is usually 0).
 """
 
+from dataclasses import dataclass, replace
+
+import numpy as np
 import torch
 from torch import Tensor
+
+from d2gslam_warp.errors import InputError
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """The one record of a pinhole camera: intrinsics in pixels, image size, near plane.
+
+    Attributes:
+        fx, fy: focal lengths, pixels (> 0).
+        cx, cy: principal point, pixels, pixel centres at integer coordinates.
+        width, height: image size, pixels (> 0).
+        near: near plane, metres (> 0); the renderer culls Gaussians whose camera depth is below it.
+        distortion: OpenCV coefficients (k1, k2, p1, p2, k3) of the original images, or empty;
+            readers report them, they do not undistort.
+
+    Raises:
+        InputError: a non-positive focal length, image size or near plane.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    near: float = 0.01
+    distortion: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        if not (self.fx > 0 and self.fy > 0):
+            raise InputError(f"intrinsics: fx and fy must be positive, got fx={self.fx} fy={self.fy}")
+        if not (self.width > 0 and self.height > 0):
+            raise InputError(f"intrinsics: width and height must be positive, got {self.width}x{self.height}")
+        if not self.near > 0:
+            raise InputError(f"intrinsics: near must be positive, got near={self.near}")
+
+    @property
+    def K(self) -> np.ndarray:
+        """[3, 3] float64 camera matrix, pixels."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def resized(self, width: int, height: int) -> "Intrinsics":
+        """Intrinsics of the same camera after resizing its images to ``width`` x ``height``.
+
+        With pixel centres at integer coordinates, a pixel edge at -0.5 stays at -0.5, so
+        ``cx' = (cx + 0.5) * sx - 0.5`` with ``sx = width / self.width`` (likewise for y).
+        """
+        sx, sy = width / self.width, height / self.height
+        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
+                       cy=(self.cy + 0.5) * sy - 0.5, width=width, height=height)
 
 
 def project(points_c: Tensor, K: Tensor) -> tuple[Tensor, Tensor]:

@@ -11,7 +11,7 @@ import warp as wp
 from torch import Tensor
 
 from d2gslam_warp.kernels import knn
-from d2gslam_warp.warp_interop import array, torch_stream, view, warp_device
+from d2gslam_warp.warp_interop import array, launch, torch_stream, warp_device
 
 MAX_K = 32
 GRID_DIM = 128
@@ -74,9 +74,8 @@ def radius_neighbours(queries: Tensor, points: Tensor, radius: float, k: int,
             wd = warp_device(pts)
             grid = wp.HashGrid(GRID_DIM, GRID_DIM, GRID_DIM, device=wd)
             grid.build(array(pts, wp.vec3), float(radius))
-            wp.launch(knn.radius_knn_kernel, dim=n_q, device=wd,
-                      inputs=[grid.id, view(pts, wp.vec3), view(queries.contiguous(), wp.vec3), float(radius), int(k),
-                              int(exclude_self)],
-                      outputs=[view(index), view(dist2), view(count)])
+            launch(knn.radius_knn_kernel, n_q, device, grid=grid.id, points=pts, queries=queries.contiguous(),
+                   radius=float(radius), k=int(k), exclude_self=int(exclude_self), index=index, dist2=dist2,
+                   count=count)
             del grid  # freed in stream order, after the launch that reads it
     return Neighbours(index=index.long(), dist2=dist2, count=count.long())

@@ -1,14 +1,18 @@
 """``OUT/checkpoint/state.pt``: what an interrupted ``d2gslam run`` needs to go on (``--resume``).
 
-The file holds the whole pipeline state after a frame (the maps, keyframes, poses, buffers and
-random generators of :class:`~d2gslam_warp.slam.StaticSlam`), the per-frame statistics and the
-recent masks collected so far, the index of the next frame, the global torch and numpy random states, and
-the resolved config it was written with. It is written to a temporary file and renamed, so a run
-killed at any moment leaves either the previous checkpoint or the new one, never a partial file;
-the finished run removes it.
+The file is a dictionary of plain tensors, numbers, strings and lists (``torch.load(path,
+weights_only=True)`` reads it; no object is pickled):
+
+* ``format_version``: ``FORMAT_VERSION``; a file of another version is refused.
+* ``config``: the resolved config it was written with (YAML); resuming needs the same one.
+* ``rng``: the global torch and numpy random states.
+* ``state``: what the run loop saves: the index of the next frame, each pipeline stage's
+  ``state_dict`` by name, the per-frame statistics and the masks still in memory.
+
+It is written to a temporary file and renamed, so a run killed at any moment leaves either the
+previous checkpoint or the new one, never a partial file; the finished run removes it.
 """
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,29 +25,8 @@ from d2gslam_warp.io.atomic import replaced_atomically
 CHECKPOINT = Path("checkpoint") / "state.pt"
 """Path of the checkpoint inside the run directory."""
 
-
-@dataclass
-class RunState:
-    """Everything the run loop carries from one frame to the next.
-
-    Attributes:
-        slam: the pipeline (``StaticSlam``).
-        reports: ``run_summary.FrameStats`` of every frame processed.
-        masks: the motion masks so far (``io.mask_store.MaskStore``; the settled ones are files
-            in ``OUT/checkpoint/masks``).
-        online: mask scores of each frame as it was tracked.
-        next_frame: index of the first frame not yet processed.
-        config_yaml: the resolved config of the run (``config.dump_config``).
-        rng: global random states (``torch``, ``numpy``) at the checkpoint.
-    """
-
-    slam: object
-    reports: list
-    masks: object
-    online: list
-    next_frame: int
-    config_yaml: str
-    rng: dict = field(default_factory=dict)
+FORMAT_VERSION = 1
+"""Version of the checkpoint layout; raise it whenever a stage's ``state_dict`` changes shape."""
 
 
 def first_difference(a: dict, b: dict, prefix: str = "") -> str:
@@ -59,34 +42,54 @@ def first_difference(a: dict, b: dict, prefix: str = "") -> str:
     return ""
 
 
-def save_checkpoint(out: Path, state: RunState) -> None:
-    """Write ``state`` to ``out / CHECKPOINT`` atomically, with the current global random states."""
+def random_states() -> dict:
+    """The global torch and numpy random states as tensors and numbers."""
+    kind, keys, position, has_gauss, cached = np.random.get_state()
+    return {"torch": torch.get_rng_state(),
+            "numpy": {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "position": int(position),
+                      "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}}
+
+
+def restore_random_states(rng: dict) -> None:
+    n = rng["numpy"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["position"], n["has_gauss"],
+                         n["cached_gaussian"]))
+
+
+def save_checkpoint(out: Path, state: dict, config_yaml: str) -> None:
+    """Write the run loop's ``state`` (plain values) to ``out / CHECKPOINT`` atomically, with the
+    config and the current global random states."""
     path = out / CHECKPOINT
     path.parent.mkdir(parents=True, exist_ok=True)
-    state.rng = {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}
+    payload = {"format_version": FORMAT_VERSION, "config": config_yaml, "rng": random_states(), "state": state}
     with replaced_atomically(path) as tmp:
-        torch.save(state, tmp)
+        torch.save(payload, tmp)
 
 
-def load_checkpoint(out: Path, config_yaml: str) -> RunState:
-    """Read the checkpoint of the run directory ``out`` and restore the global random states.
+def load_checkpoint(out: Path, config_yaml: str) -> dict:
+    """The run loop's state from the checkpoint of the run directory ``out``, with the global
+    random states restored.
 
     Raises:
-        InputError: no checkpoint, an unreadable one, or one written with another config.
+        InputError: no checkpoint, an unreadable one, one of another format version, or one
+            written with another config.
     """
     path = out / CHECKPOINT
     if not path.is_file():
         raise InputError(f"{path}: no checkpoint to resume from (the run finished, or never reached one)")
     try:
-        state = torch.load(path, weights_only=False)
-    except Exception as exc:  # a damaged file surfaces as one of many unpickling errors
-        raise InputError(f"{path}: unreadable checkpoint ({type(exc).__name__})") from None
-    if not isinstance(state, RunState):
-        raise InputError(f"{path}: not a d2gslam checkpoint")
-    if state.config_yaml != config_yaml:
-        key = first_difference(yaml.safe_load(state.config_yaml), yaml.safe_load(config_yaml))
+        payload = torch.load(path, weights_only=True)
+    except Exception as exc:  # a damaged or foreign file surfaces as one of many unpickling errors
+        raise InputError(f"{path}: unreadable checkpoint ({type(exc).__name__}); start the run again "
+                         "without --resume") from None
+    version = payload.get("format_version") if isinstance(payload, dict) else None
+    if version != FORMAT_VERSION:
+        raise InputError(f"{path}: checkpoint format {version}, this version of d2gslam reads format "
+                         f"{FORMAT_VERSION}; start the run again without --resume")
+    if payload["config"] != config_yaml:
+        key = first_difference(yaml.safe_load(payload["config"]), yaml.safe_load(config_yaml))
         raise InputError(f"{path}: written with a different config ({key} differs); resume with the same "
                          "--config and --set options")
-    torch.set_rng_state(state.rng["torch"])
-    np.random.set_state(state.rng["numpy"])
-    return state
+    restore_random_states(payload["rng"])
+    return payload["state"]

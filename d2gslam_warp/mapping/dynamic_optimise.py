@@ -33,11 +33,11 @@ from torch import Tensor
 from torch.utils.hooks import RemovableHandle
 
 from d2gslam_warp.config import DynamicConfig
-from d2gslam_warp.eval.image import depth_l1
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
-from d2gslam_warp.mapping.optimise import adam, color_loss, replayed, step_if_finite
+from d2gslam_warp.losses import color_loss, depth_l1
+from d2gslam_warp.mapping.optimise import adam, replayed, step_if_finite
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import StaticGaussians, detached, render, slice_dynamic
 
@@ -51,6 +51,13 @@ class DynamicFrame:
     T_cw: Tensor
     moving: Tensor
     time: float
+
+    def state_dict(self) -> dict:
+        return {"obs": self.obs.state_dict(), "T_cw": self.T_cw, "moving": self.moving, "time": self.time}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "DynamicFrame":
+        return cls(Observation.from_state(state["obs"]), state["T_cw"], state["moving"], state["time"])
 
 
 @dataclass

@@ -10,46 +10,15 @@ under-fit pixels receive new Gaussians (``expansion.densify``) and the optimiser
 over the grown map.
 """
 
-from dataclasses import dataclass, field
-
 import torch
 from torch import Tensor
 
 from d2gslam_warp.config import MappingConfig
-from d2gslam_warp.eval.image import depth_l1, psnr, ssim
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.losses import color_loss, depth_l1
 from d2gslam_warp.mapping.expansion import densify
-from d2gslam_warp.observation import Observation
+from d2gslam_warp.mapping.keyframes import Keyframe
 from d2gslam_warp.render import render
-
-
-@dataclass
-class Keyframe:
-    """A frame kept for mapping: its observation, world-to-camera pose [4, 4], when moving content
-    was detected the [H, W] bool pixels of the static scene (None: every pixel), and its frame
-    index. A keyframe that mapping no longer revisits is retired: it keeps only its index and
-    pose, so memory does not grow with the length of the run."""
-
-    obs: Observation | None
-    T_cw: Tensor
-    static_pixels: Tensor | None = None
-    index: int = field(init=False)
-
-    def __post_init__(self):
-        self.index = self.obs.index
-
-    def retire(self) -> None:
-        """Drop the images and the static pixels; the index and the pose stay."""
-        self.obs = None
-        self.static_pixels = None
-
-
-def render_quality(static: StaticMap, obs: Observation, T_cw: Tensor) -> tuple[float, float]:
-    """(PSNR dB, depth L1 m) of the map rendered at world-to-camera ``T_cw`` [4, 4] against the
-    frame ``obs``, over the whole image and its valid depth."""
-    with torch.no_grad():
-        out = render(obs.camera(T_cw), static.gaussians())
-    return float(psnr(out.color.clamp(0, 1), obs.rgb)), float(depth_l1(out.expected_depth(), obs.depth))
 
 
 def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
@@ -64,11 +33,6 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
     l_color = color_loss(color, target, cfg.ssim_weight)
     l_depth = depth_l1(out.expected_depth(), kf.obs.depth, kf.static_pixels)
     return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth
-
-
-def color_loss(color: Tensor, target: Tensor, ssim_weight: float) -> Tensor:
-    """``L_c = (1 - w) L1 + w (1 - SSIM)`` of [H, W, 3] images, w = ``ssim_weight``."""
-    return (1.0 - ssim_weight) * (color - target).abs().mean() + ssim_weight * (1.0 - ssim(color, target))
 
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,

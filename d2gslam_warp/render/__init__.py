@@ -6,7 +6,7 @@
 
 import torch
 
-from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, RasterSettings, StaticActivation
+from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, StaticActivation
 from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background, detached
 
 __all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "activate_static", "render", "detached",
@@ -68,8 +68,8 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
     """Render static and (sliced at ``time``) dynamic Gaussians, sorted together by depth.
 
     Args:
-        camera: pose ``T_cw`` [4, 4] float32 world-to-camera (may require grad), intrinsics in
-            pixels with pixel centres at integers, image size, near plane in metres.
+        camera: pose ``T_cw`` [4, 4] float32 world-to-camera (may require grad) and intrinsics
+            (pixels, pixel centres at integers; image size; near plane in metres).
         static: 3D Gaussians (means [N,3] world metres, log_scales [N,3], quats [N,4] (w,x,y,z)
             unnormalised, opacity_logits [N] (sigmoid), colors [N,3] as is), or None.
         dynamic: 4D Gaussians (means [M,4] (x,y,z metres, t seconds), log_scales [M,4],
@@ -82,12 +82,10 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
         differentiable with respect to every parameter tensor and ``camera.T_cw``.
 
     Raises:
-        ValueError: a tensor of the wrong shape, dtype or device, or bad camera values.
+        ValueError: a tensor of the wrong shape, dtype or device.
     """
     device = camera.T_cw.device
     check_tensor("camera.T_cw", camera.T_cw, (4, 4), device)
-    if not (camera.width > 0 and camera.height > 0 and camera.fx > 0 and camera.fy > 0 and camera.near > 0):
-        raise ValueError("camera: width, height, fx, fy and near must be positive")
     parts = []
     if static is not None:
         check_gaussians("static", static, STATIC_SHAPES, device)
@@ -101,8 +99,6 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
         parts.append((empty, torch.zeros((0, 3, 3), dtype=torch.float32, device=device),
                       torch.zeros((0,), dtype=torch.float32, device=device), empty))
     means, covs, opacities, colors = (torch.cat(group) if len(parts) > 1 else group[0] for group in zip(*parts))
-    settings = RasterSettings(float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-                              int(camera.width), int(camera.height), float(camera.near))
     color, depth, alpha = Rasterize.apply(means, covs, opacities, colors, camera.T_cw.contiguous(),
-                                          as_background(background, device), settings)
+                                          as_background(background, device), camera.intrinsics)
     return RenderOutput(color=color, depth=depth, alpha=alpha)

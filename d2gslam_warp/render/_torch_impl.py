@@ -19,15 +19,8 @@ from torch import Tensor
 from d2gslam_warp.geometry.camera import pixel_grid
 from d2gslam_warp.geometry.rotation import quat_to_matrix
 from d2gslam_warp.geometry.se3 import skew
+from d2gslam_warp.kernels.raster.constants import ALPHA_MAX, ALPHA_MIN, CLAMP_MARGIN, LOW_PASS, T_MIN
 from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians
-
-# Spec constants: EWA low-pass (pixels^2), frustum margin of the Jacobian clamp (fraction of the
-# image size), smallest composited alpha, largest alpha, transmittance at which compositing stops.
-LOW_PASS = 0.3
-CLAMP_MARGIN = 0.15
-MIN_ALPHA = 1.0 / 255.0
-MAX_ALPHA = 0.99
-MIN_TRANSMITTANCE = 1e-4
 
 # (x, y, z, t) coordinate k of a 4-vector is (w, x, y, z) quaternion component _XYZT_FROM_WXYZ[k].
 _XYZT_FROM_WXYZ = (1, 2, 3, 0)
@@ -154,7 +147,8 @@ def _jacobian_clamp_limits(focal: float, centre: float, size: int) -> tuple[floa
         size: image size along the axis, pixels.
 
     Returns:
-        ``(low, high)`` = ``(-(centre + 0.15 size) / focal, (1.15 size - centre) / focal)``, unitless.
+        ``(low, high)`` = ``(-(centre + m size) / focal, ((1 + m) size - centre) / focal)`` with
+        ``m = CLAMP_MARGIN`` (0.15), unitless.
     """
     return -(centre + CLAMP_MARGIN * size) / focal, ((1.0 + CLAMP_MARGIN) * size - centre) / focal
 
@@ -176,7 +170,7 @@ def _footprint_radii(cov2d: Tensor, opacities: Tensor, valid: Tensor) -> Tensor:
         a, b, c = cov2d[:, 0, 0], cov2d[:, 0, 1], cov2d[:, 1, 1]
         mid = 0.5 * (a + c)
         lambda_max = mid + torch.sqrt(torch.clamp(mid * mid - (a * c - b * b), min=0.0))
-        log_ratio = torch.log(torch.clamp(opacities / MIN_ALPHA, min=1.0))
+        log_ratio = torch.log(torch.clamp(opacities / ALPHA_MIN, min=1.0))
         radii = torch.ceil(torch.sqrt(torch.clamp(2.0 * lambda_max * log_ratio, min=0.0)))
         return torch.where(valid, radii, torch.zeros_like(radii)).to(torch.int32)
 
@@ -201,29 +195,30 @@ def project_gaussians(means: Tensor, covs: Tensor, opacities: Tensor, camera: Ca
         ``radii`` [K] int32 footprint half-sizes in pixels (0 when culled) and ``valid`` [K] bool.
         Float outputs have the dtype of ``means``.
     """
+    k = camera.intrinsics
     T_cw = camera.T_cw.to(dtype=means.dtype, device=means.device)
     R_cw, t_cw = T_cw[:3, :3], T_cw[:3, 3]
     p = means @ R_cw.transpose(0, 1) + t_cw
     depths = p[:, 2]
-    in_front = depths >= camera.near
+    in_front = depths >= k.near
     # A culled Gaussian may have z == 0 or z < 0: divide by a safe depth instead.
     z = torch.where(in_front, depths, torch.ones_like(depths))
     x_n, y_n = p[:, 0] / z, p[:, 1] / z
-    means2d = torch.stack([camera.fx * x_n + camera.cx, camera.fy * y_n + camera.cy], dim=-1)
+    means2d = torch.stack([k.fx * x_n + k.cx, k.fy * y_n + k.cy], dim=-1)
 
-    x_c = torch.clamp(x_n, *_jacobian_clamp_limits(camera.fx, camera.cx, camera.width))
-    y_c = torch.clamp(y_n, *_jacobian_clamp_limits(camera.fy, camera.cy, camera.height))
+    x_c = torch.clamp(x_n, *_jacobian_clamp_limits(k.fx, k.cx, k.width))
+    y_c = torch.clamp(y_n, *_jacobian_clamp_limits(k.fy, k.cy, k.height))
     zero = torch.zeros_like(z)
     J = torch.stack([
-        camera.fx / z, zero, -camera.fx * x_c / z,
-        zero, camera.fy / z, -camera.fy * y_c / z,
+        k.fx / z, zero, -k.fx * x_c / z,
+        zero, k.fy / z, -k.fy * y_c / z,
     ], dim=-1).reshape(-1, 2, 3)
     cov_cam = R_cw @ covs @ R_cw.transpose(0, 1)
     cov2d = J @ cov_cam @ J.transpose(-1, -2) + LOW_PASS * torch.eye(2, dtype=means.dtype, device=means.device)
 
     a, b, c = cov2d[:, 0, 0], cov2d[:, 0, 1], cov2d[:, 1, 1]
     det = a * c - b * b
-    valid = in_front & (det > 0) & (opacities >= MIN_ALPHA)
+    valid = in_front & (det > 0) & (opacities >= ALPHA_MIN)
     safe_det = torch.where(valid, det, torch.ones_like(det))
     conics = torch.stack([c / safe_det, -b / safe_det, a / safe_det], dim=-1)
     return {
@@ -286,8 +281,8 @@ def _pixel_alphas(means2d: Tensor, conics: Tensor, opacities: Tensor, height: in
     positive = power > 0
     # exp of a positive power may overflow; evaluate it at 0 there and mask.
     safe_power = torch.where(positive, torch.zeros_like(power), power)
-    alpha = torch.clamp(opacities[:, None, None] * torch.exp(safe_power), max=MAX_ALPHA)
-    skipped = positive | (alpha < MIN_ALPHA)
+    alpha = torch.clamp(opacities[:, None, None] * torch.exp(safe_power), max=ALPHA_MAX)
+    skipped = positive | (alpha < ALPHA_MIN)
     return torch.where(skipped, torch.zeros_like(alpha), alpha)
 
 
@@ -318,7 +313,7 @@ def _composite_weights(alphas: Tensor) -> tuple[Tensor, Tensor]:
         ``(weights, transmittance)``: [K, H, W] ``alpha_k T_k`` and [H, W] the final T.
     """
     inclusive = torch.cumprod(1.0 - alphas, dim=0)
-    stopped = torch.cumsum((inclusive < MIN_TRANSMITTANCE).to(torch.int32), dim=0) > 0
+    stopped = torch.cumsum((inclusive < T_MIN).to(torch.int32), dim=0) > 0
     alphas = torch.where(stopped, torch.zeros_like(alphas), alphas)
     before = _exclusive_cumprod(1.0 - alphas)
     transmittance = torch.prod(1.0 - alphas, dim=0)
@@ -352,7 +347,7 @@ def render_reference(camera: Camera, static: StaticGaussians | None = None, dyna
     depths = projected["depths"][keep]
     order = torch.sort(depths, stable=True).indices
     alphas = _pixel_alphas(projected["means2d"][keep][order], projected["conics"][keep][order],
-                           opacities[keep][order], camera.height, camera.width)
+                           opacities[keep][order], camera.intrinsics.height, camera.intrinsics.width)
     weights, transmittance = _composite_weights(alphas)
 
     bg = torch.as_tensor(background, dtype=means.dtype, device=means.device).reshape(3)

@@ -5,36 +5,26 @@ binning, compositing). Per-Gaussian backward passes replay Warp's generated adjo
 compositing backward is the hand-written kernel in ``kernels/raster/composite.py``.
 """
 
-from dataclasses import dataclass
-
 import torch
 import warp as wp
 
+from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.kernels.camera import PinholeCamera
 from d2gslam_warp.kernels.raster import binning, composite, gaussians, project
-from d2gslam_warp.warp_interop import array, torch_stream, view, warp_device
+from d2gslam_warp.kernels.raster.constants import TILE_SIZE
+from d2gslam_warp.kernels.raster.tiles import TileGrid
+from d2gslam_warp.warp_interop import array, launch, launch_adjoint, pinhole_camera, torch_stream
 
-TILE_SIZE = 16
 
-
-@dataclass(frozen=True)
-class RasterSettings:
-    """Camera intrinsics and image layout of one rasterisation (plain numbers)."""
-
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    near: float
-
-    @property
-    def tiles_x(self) -> int:
-        return (self.width + TILE_SIZE - 1) // TILE_SIZE
-
-    @property
-    def tiles_y(self) -> int:
-        return (self.height + TILE_SIZE - 1) // TILE_SIZE
+def tile_grid(intrinsics: Intrinsics) -> TileGrid:
+    """The tiles of ``TILE_SIZE`` pixels that cover the image of ``intrinsics``."""
+    grid = TileGrid()
+    grid.width = int(intrinsics.width)
+    grid.height = int(intrinsics.height)
+    grid.tile_size = TILE_SIZE
+    grid.tiles_x = (grid.width + TILE_SIZE - 1) // TILE_SIZE
+    grid.tiles_y = (grid.height + TILE_SIZE - 1) // TILE_SIZE
+    return grid
 
 
 class StaticActivation(torch.autograd.Function):
@@ -47,31 +37,19 @@ class StaticActivation(torch.autograd.Function):
         opacities = log_scales.new_empty((n,))
         ctx.save_for_backward(log_scales, quats, opacity_logits)
         if n:
-            with torch_stream(log_scales.device):
-                wp.launch(gaussians.static_gaussians_kernel, dim=n, device=warp_device(log_scales),
-                          inputs=StaticActivation._inputs(log_scales, quats, opacity_logits),
-                          outputs=[view(covs, wp.mat33), view(opacities)])
+            launch(gaussians.static_gaussians_kernel, n, log_scales.device, log_scales=log_scales, quats=quats,
+                   opacity_logits=opacity_logits, covs=covs, opacities=opacities)
         return covs, opacities
-
-    @staticmethod
-    def _inputs(log_scales, quats, opacity_logits):
-        return [view(log_scales, wp.vec3), view(quats, wp.vec4), view(opacity_logits)]
 
     @staticmethod
     def backward(ctx, grad_covs, grad_opacities):
         log_scales, quats, opacity_logits = ctx.saved_tensors
-        grads = [torch.zeros_like(t) for t in (log_scales, quats, opacity_logits)]
-        n = log_scales.shape[0]
-        if n:
-            outs = [torch.empty_like(grad_covs), torch.empty_like(grad_opacities)]
-            with torch_stream(log_scales.device):
-                wp.launch(gaussians.static_gaussians_kernel, dim=n, device=warp_device(log_scales),
-                          inputs=StaticActivation._inputs(log_scales, quats, opacity_logits),
-                          outputs=[view(outs[0], wp.mat33), view(outs[1])],
-                          adj_inputs=[view(grads[0], wp.vec3), view(grads[1], wp.vec4), view(grads[2])],
-                          adj_outputs=[view(grad_covs.contiguous(), wp.mat33), view(grad_opacities.contiguous())],
-                          adjoint=True)
-        return tuple(grads)
+        inputs = {"log_scales": log_scales, "quats": quats, "opacity_logits": opacity_logits}
+        grads = {name: torch.zeros_like(t) for name, t in inputs.items()}
+        if log_scales.shape[0]:
+            launch_adjoint(gaussians.static_gaussians_kernel, log_scales.shape[0], log_scales.device, inputs,
+                           {**grads, "covs": grad_covs.contiguous(), "opacities": grad_opacities.contiguous()})
+        return tuple(grads.values())
 
 
 class DynamicSlice(torch.autograd.Function):
@@ -86,59 +64,53 @@ class DynamicSlice(torch.autograd.Function):
         ctx.save_for_backward(means4, log_scales4, left, right, opacity_logits)
         ctx.time = time
         if m:
-            with torch_stream(means4.device):
-                wp.launch(gaussians.slice_dynamic_kernel, dim=m, device=warp_device(means4),
-                          inputs=DynamicSlice._inputs(means4, log_scales4, left, right, opacity_logits, time),
-                          outputs=[view(means3, wp.vec3), view(covs, wp.mat33), view(opacities)])
+            launch(gaussians.slice_dynamic_kernel, m, means4.device,
+                   **DynamicSlice._inputs(means4, log_scales4, left, right, opacity_logits, time),
+                   means3=means3, covs=covs, opacities=opacities)
         return means3, covs, opacities
 
     @staticmethod
-    def _inputs(means4, log_scales4, left, right, opacity_logits, time):
-        return [view(means4, wp.vec4), view(log_scales4, wp.vec4), view(left, wp.vec4), view(right, wp.vec4),
-                view(opacity_logits), float(time)]
+    def _inputs(means4, log_scales4, left, right, opacity_logits, time) -> dict:
+        return {"means4": means4, "log_scales4": log_scales4, "rotors_left": left, "rotors_right": right,
+                "opacity_logits": opacity_logits, "time": float(time)}
 
     @staticmethod
     def backward(ctx, grad_means3, grad_covs, grad_opacities):
         saved = ctx.saved_tensors
-        grads = [torch.zeros_like(t) for t in saved]
-        m = saved[0].shape[0]
-        if m:
-            outs = [torch.empty_like(grad_means3), torch.empty_like(grad_covs), torch.empty_like(grad_opacities)]
-            with torch_stream(saved[0].device):
-                wp.launch(gaussians.slice_dynamic_kernel, dim=m, device=warp_device(saved[0]),
-                          inputs=DynamicSlice._inputs(*saved, ctx.time),
-                          outputs=[view(outs[0], wp.vec3), view(outs[1], wp.mat33), view(outs[2])],
-                          adj_inputs=[view(grads[0], wp.vec4), view(grads[1], wp.vec4), view(grads[2], wp.vec4),
-                                      view(grads[3], wp.vec4), view(grads[4]), 0.0],
-                          adj_outputs=[view(grad_means3.contiguous(), wp.vec3),
-                                       view(grad_covs.contiguous(), wp.mat33), view(grad_opacities.contiguous())],
-                          adjoint=True)
-        return (*grads, None)
+        inputs = DynamicSlice._inputs(*saved, ctx.time)
+        grads = {name: torch.zeros_like(t) for name, t in inputs.items() if name != "time"}
+        if saved[0].shape[0]:
+            launch_adjoint(gaussians.slice_dynamic_kernel, saved[0].shape[0], saved[0].device, inputs,
+                           {**grads, "means3": grad_means3.contiguous(), "covs": grad_covs.contiguous(),
+                            "opacities": grad_opacities.contiguous()})
+        return (*grads.values(), None)
 
 
-def project_inputs(means, covs, T_cw, s: RasterSettings) -> list:
-    """Inputs of ``project_kernel`` in order; the pose is broadcast to every Gaussian (stride 0)."""
-    return [view(means, wp.vec3), view(covs, wp.mat33), view(T_cw.expand(len(means), 4, 4), wp.mat44),
-            s.fx, s.fy, s.cx, s.cy, float(s.width), float(s.height), s.near]
+def project_inputs(means, covs, T_cw, camera: PinholeCamera) -> dict:
+    """Inputs of ``project_kernel``; the pose is broadcast to every Gaussian (stride 0)."""
+    return {"means": means, "covs": covs, "T_cw": T_cw.expand(len(means), 4, 4), "camera": camera}
 
 
-def background_view(background: torch.Tensor):
-    """[3] background as the [1] vec3 array the compositing kernels read (no host round trip)."""
-    return view(background.reshape(1, 3), wp.vec3)
+def composite_inputs(ranges, sorted_ids, means2d, conics, opacities, colors, depths, background,
+                     grid: TileGrid) -> dict:
+    """Inputs both compositing kernels read; ``background`` [3] as the [1, 3] array they take (no host
+    round trip)."""
+    return {"ranges": ranges, "sorted_ids": sorted_ids, "means2d": means2d, "conics": conics,
+            "opacities": opacities, "colors": colors, "depths": depths, "background": background.reshape(1, 3),
+            "grid": grid}
 
 
 class Rasterize(torch.autograd.Function):
-    """(means [K,3], covs [K,3,3], opacities [K], colors [K,3], T_cw [4,4], background [3])
+    """(means [K,3], covs [K,3,3], opacities [K], colors [K,3], T_cw [4,4], background [3], intrinsics)
     -> (color [H,W,3], depth [H,W], alpha [H,W])."""
 
     @staticmethod
-    def forward(ctx, means, covs, opacities, colors, T_cw, background, settings: RasterSettings):
-        s = settings
+    def forward(ctx, means, covs, opacities, colors, T_cw, background, intrinsics: Intrinsics):
+        camera, grid = pinhole_camera(intrinsics), tile_grid(intrinsics)
         dev = means.device
-        wdev = warp_device(means)
         k = means.shape[0]
-        h, w = s.height, s.width
-        tiles = s.tiles_x * s.tiles_y
+        h, w = grid.height, grid.width
+        tiles = grid.tiles_x * grid.tiles_y
         f32 = dict(dtype=torch.float32, device=dev)
         i32 = dict(dtype=torch.int32, device=dev)
         means2d = torch.empty((k, 2), **f32)
@@ -151,82 +123,65 @@ class Rasterize(torch.autograd.Function):
         final_T = torch.empty((h, w), **f32)
         last_index = torch.empty((h, w), **i32)
         sorted_ids = torch.zeros((0,), **i32)
-        with torch_stream(dev):
-            if k:
-                wp.launch(project.project_kernel, dim=k, device=wdev, inputs=project_inputs(means, covs, T_cw, s),
-                          outputs=[view(means2d, wp.vec2), view(conics, wp.vec3), view(depths)])
-                sorted_ids = Rasterize._bin(means2d, conics, depths, opacities, ranges, s)
-            wp.launch(composite.composite_forward_kernel, dim=tiles * TILE_SIZE * TILE_SIZE, device=wdev,
-                      inputs=[view(ranges), view(sorted_ids), view(means2d, wp.vec2), view(conics, wp.vec3),
-                              view(opacities), view(colors, wp.vec3), view(depths), background_view(background), w, h,
-                              TILE_SIZE, s.tiles_x],
-                      outputs=[view(color.reshape(-1, 3), wp.vec3), view(depth.reshape(-1)), view(alpha.reshape(-1)),
-                               view(final_T.reshape(-1)), view(last_index.reshape(-1))])
-        ctx.settings = s
+        if k:
+            launch(project.project_kernel, k, dev, **project_inputs(means, covs, T_cw, camera),
+                   means2d=means2d, conics=conics, depths=depths)
+            sorted_ids = Rasterize._bin(means2d, conics, depths, opacities, ranges, grid)
+        launch(composite.composite_forward_kernel, tiles * TILE_SIZE * TILE_SIZE, dev,
+               **composite_inputs(ranges, sorted_ids, means2d, conics, opacities, colors, depths, background, grid),
+               out_color=color.reshape(-1, 3), out_depth=depth.reshape(-1), out_alpha=alpha.reshape(-1),
+               final_T=final_T.reshape(-1), last_index=last_index.reshape(-1))
+        ctx.camera, ctx.grid = camera, grid
         ctx.save_for_backward(means, covs, opacities, colors, T_cw, background, means2d, conics, depths, ranges,
                               sorted_ids, final_T, last_index)
         return color, depth, alpha
 
     @staticmethod
-    def _bin(means2d, conics, depths, opacities, ranges, s: RasterSettings) -> torch.Tensor:
+    def _bin(means2d, conics, depths, opacities, ranges, grid: TileGrid) -> torch.Tensor:
         """Sorted Gaussian indices of every (tile, depth) key; fills ``ranges``."""
         dev = means2d.device
-        wdev = warp_device(means2d)
         k = means2d.shape[0]
         i32 = dict(dtype=torch.int32, device=dev)
         rects = torch.empty((k, 4), **i32)
         counts = torch.empty((k,), **i32)
-        wp.launch(project.footprint_kernel, dim=k, device=wdev,
-                  inputs=[view(means2d, wp.vec2), view(conics, wp.vec3), view(depths), view(opacities),
-                          s.width, s.height, TILE_SIZE],
-                  outputs=[view(rects, wp.vec4i), view(counts)])
+        launch(project.footprint_kernel, k, dev, means2d=means2d, conics=conics, depths=depths,
+               opacities=opacities, grid=grid, tile_rects=rects, tile_counts=counts)
         offsets = torch.cumsum(counts, 0, dtype=torch.int32) - counts
         total = int(offsets[-1] + counts[-1])
         if total == 0:
             return torch.zeros((0,), **i32)
         keys = torch.empty((2 * total,), dtype=torch.int64, device=dev)
         values = torch.empty((2 * total,), **i32)
-        wp.launch(binning.emit_keys_kernel, dim=k, device=wdev,
-                  inputs=[view(rects, wp.vec4i), view(offsets), view(depths.view(torch.int32)), s.tiles_x],
-                  outputs=[view(keys), view(values)])
-        tile_bits = max(1, int(s.tiles_x * s.tiles_y - 1).bit_length())
-        wp.utils.radix_sort_pairs(array(keys), array(values), total, end_bit=32 + tile_bits)
-        wp.launch(binning.tile_ranges_kernel, dim=total, device=wdev, inputs=[view(keys), total],
-                  outputs=[view(ranges)])
+        launch(binning.emit_keys_kernel, k, dev, tile_rects=rects, offsets=offsets,
+               depth_bits=depths.view(torch.int32), tiles_x=grid.tiles_x, keys=keys, values=values)
+        tile_bits = max(1, int(grid.tiles_x * grid.tiles_y - 1).bit_length())
+        with torch_stream(dev):
+            wp.utils.radix_sort_pairs(array(keys), array(values), total, end_bit=32 + tile_bits)
+        launch(binning.tile_ranges_kernel, total, dev, keys=keys, total=total, ranges=ranges)
         return values[:total]
 
     @staticmethod
     def backward(ctx, grad_color, grad_depth, grad_alpha):
         (means, covs, opacities, colors, T_cw, background, means2d, conics, depths, ranges, sorted_ids, final_T,
          last_index) = ctx.saved_tensors
-        s = ctx.settings
+        grid = ctx.grid
         dev = means.device
-        wdev = warp_device(means)
         k = means.shape[0]
         grads = torch.zeros((k, 10), dtype=torch.float32, device=dev)
         grad_means = torch.zeros_like(means)
         grad_covs = torch.zeros_like(covs)
         grad_T_per_gaussian = torch.zeros((k, 4, 4), dtype=torch.float32, device=dev)
         grad_color = grad_color.contiguous()
-        with torch_stream(dev):
-            if k:
-                wp.launch(composite.composite_backward_kernel, dim=s.tiles_x * s.tiles_y * TILE_SIZE * TILE_SIZE,
-                          device=wdev,
-                          inputs=[view(ranges), view(sorted_ids), view(means2d, wp.vec2), view(conics, wp.vec3),
-                                  view(opacities), view(colors, wp.vec3), view(depths), background_view(background),
-                                  s.width, s.height, TILE_SIZE, s.tiles_x, view(final_T.reshape(-1)),
-                                  view(last_index.reshape(-1)), view(grad_color.reshape(-1, 3), wp.vec3),
-                                  view(grad_depth.contiguous().reshape(-1)), view(grad_alpha.contiguous().reshape(-1))],
-                          outputs=[view(grads, composite.GradVec)])
-                grad_means2d, grad_conics = grads[:, 0:2].contiguous(), grads[:, 2:5].contiguous()
-                scratch = [torch.empty_like(means2d), torch.empty_like(conics), torch.empty_like(depths)]
-                wp.launch(project.project_kernel, dim=k, device=wdev, inputs=project_inputs(means, covs, T_cw, s),
-                          outputs=[view(scratch[0], wp.vec2), view(scratch[1], wp.vec3), view(scratch[2])],
-                          adj_inputs=[view(grad_means, wp.vec3), view(grad_covs, wp.mat33),
-                                      view(grad_T_per_gaussian, wp.mat44), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                          adj_outputs=[view(grad_means2d, wp.vec2), view(grad_conics, wp.vec3),
-                                       view(grads[:, 9].contiguous())],
-                          adjoint=True)
+        if k:
+            launch(composite.composite_backward_kernel, grid.tiles_x * grid.tiles_y * TILE_SIZE * TILE_SIZE, dev,
+                   **composite_inputs(ranges, sorted_ids, means2d, conics, opacities, colors, depths, background, grid),
+                   final_T=final_T.reshape(-1), last_index=last_index.reshape(-1),
+                   grad_color=grad_color.reshape(-1, 3), grad_depth=grad_depth.contiguous().reshape(-1),
+                   grad_alpha=grad_alpha.contiguous().reshape(-1), grads=grads)
+            launch_adjoint(project.project_kernel, k, dev, project_inputs(means, covs, T_cw, ctx.camera),
+                           {"means": grad_means, "covs": grad_covs, "T_cw": grad_T_per_gaussian,
+                            "means2d": grads[:, 0:2].contiguous(), "conics": grads[:, 2:5].contiguous(),
+                            "depths": grads[:, 9].contiguous()})
         grad_T = grad_T_per_gaussian.sum(dim=0)
         grad_opacities = grads[:, 5]
         grad_colors = grads[:, 6:9]

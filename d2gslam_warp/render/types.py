@@ -1,6 +1,7 @@
 """Inputs and outputs of the Gaussian renderer, and the maths every implementation follows.
 
-Conventions (shared by the Warp rasteriser and the dense torch reference):
+Conventions (shared by the Warp rasteriser and the dense torch reference, which take the numbers
+below from ``kernels/raster/constants.py``):
 
 * World-to-camera pose ``T_cw`` [4, 4]; camera frame x right, y down, z forward; the depth of a
   Gaussian is the camera-frame z of its (sliced) mean.
@@ -42,6 +43,8 @@ from dataclasses import dataclass, fields, replace
 import torch
 from torch import Tensor
 
+from d2gslam_warp.geometry.camera import Intrinsics
+
 
 @dataclass
 class Camera:
@@ -49,19 +52,12 @@ class Camera:
 
     Attributes:
         T_cw: [4, 4] float32 world-to-camera transform; may require grad.
-        fx, fy, cx, cy: intrinsics in pixels (pixel centres at integers).
-        width, height: image size in pixels.
-        near: near plane in metres; Gaussians with camera depth below it are culled.
+        intrinsics: focal lengths and principal point in pixels (pixel centres at integers), image
+            size in pixels, and near plane in metres (Gaussians with camera depth below it are culled).
     """
 
     T_cw: Tensor
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    near: float = 0.01
+    intrinsics: Intrinsics
 
 
 @dataclass

@@ -7,11 +7,10 @@ labels and statistics come back as torch tensors on that device.
 from dataclasses import dataclass
 
 import torch
-import warp as wp
 from torch import Tensor
 
 from d2gslam_warp.kernels import ccl
-from d2gslam_warp.warp_interop import torch_stream, view, warp_device
+from d2gslam_warp.warp_interop import launch
 
 
 @dataclass
@@ -75,24 +74,22 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
         depth_flat, step = torch.zeros(1, dtype=torch.float32, device=device), 0.0
     else:
         depth_flat, step = depth.contiguous().reshape(-1), float(max_depth_step)
-    with torch_stream(device):
-        wd = warp_device(m)
-        wp.launch(ccl.init_parents_kernel, dim=(height, width), inputs=[view(m)], outputs=[view(parent)], device=wd)
-        wp.launch(ccl.union_kernel, dim=(height, width),
-                  inputs=[view(m), int(connectivity == 8), view(depth_flat), step, view(parent)], device=wd)
-        wp.launch(ccl.compress_kernel, dim=n, inputs=[view(parent)], outputs=[view(is_root)], device=wd)
-        roots_upto = torch.cumsum(is_root, 0, dtype=torch.int32)
-        rank = (roots_upto - is_root).contiguous()
-        count = int(roots_upto[-1]) if n > 0 else 0
-        if not measure:
-            wp.launch(ccl.label_kernel, dim=n, inputs=[view(parent), view(rank)], outputs=[view(labels)], device=wd)
-            area = torch.bincount(labels, minlength=count + 1)[1:].to(torch.int32)
-            return Components(labels.reshape(height, width), area, None, None)
-        area = torch.zeros(count, **i32)
-        sum_xy = torch.zeros((count, 2), dtype=torch.float64, device=device)
-        box = torch.empty((count, 4), **i32)
-        box[:, 0], box[:, 1], box[:, 2:] = width, height, -1
-        wp.launch(ccl.label_and_measure_kernel, dim=n, inputs=[view(parent), view(rank), width],
-                  outputs=[view(labels), view(area), view(sum_xy), view(box)], device=wd)
+    launch(ccl.init_parents_kernel, (height, width), device, mask=m, parent=parent)
+    launch(ccl.union_kernel, (height, width), device, mask=m, eight=int(connectivity == 8), depth=depth_flat,
+           max_step=step, parent=parent)
+    launch(ccl.compress_kernel, n, device, parent=parent, is_root=is_root)
+    roots_upto = torch.cumsum(is_root, 0, dtype=torch.int32)
+    rank = (roots_upto - is_root).contiguous()
+    count = int(roots_upto[-1]) if n > 0 else 0
+    if not measure:
+        launch(ccl.label_kernel, n, device, parent=parent, root_rank=rank, labels=labels)
+        area = torch.bincount(labels, minlength=count + 1)[1:].to(torch.int32)
+        return Components(labels.reshape(height, width), area, None, None)
+    area = torch.zeros(count, **i32)
+    sum_xy = torch.zeros((count, 2), dtype=torch.float64, device=device)
+    box = torch.empty((count, 4), **i32)
+    box[:, 0], box[:, 1], box[:, 2:] = width, height, -1
+    launch(ccl.label_and_measure_kernel, n, device, parent=parent, root_rank=rank, width=width, labels=labels,
+           area=area, sum_xy=sum_xy, box=box)
     centroid = sum_xy / area[:, None].to(torch.float64)
     return Components(labels.reshape(height, width), area, centroid, box)

@@ -1,7 +1,7 @@
 """One frame's motion mask: detector, coarse regions, prompts, refiner, union (paper Sec. 3.B)."""
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -18,7 +18,7 @@ from d2gslam_warp.separation.prompts import boxes_touching, point_prompts
 from d2gslam_warp.separation.refine import carried_segments, dilate, in_front_of_map
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 from d2gslam_warp.separation.segmenter import Prompts, Segmenter
-from d2gslam_warp.timing import StageClock
+from d2gslam_warp.timing import Clock
 
 UNMASKED = 255
 """``MotionMask.age`` of a pixel outside the mask."""
@@ -29,10 +29,10 @@ class MotionMask:
     """The separation result of one frame.
 
     Attributes:
-        dynamic: [H, W] bool pixels of moving content (all False when there is none).
+        moving: [H, W] bool pixels of moving content (all False when there is none).
         detected: whether the detector found moving content in this frame.
         prompts: number of point prompts given to the segmenter.
-        masked: whether ``dynamic`` holds any pixel.
+        masked: whether ``moving`` holds any pixel.
         age: [H, W] uint8 frames since a masked pixel last had evidence of its own: 0 on the
             coarse regions and the refined masks, n + 1 on a segment kept only by carrying a mask
             of age n, UNMASKED outside the mask.
@@ -42,7 +42,7 @@ class MotionMask:
             elsewhere. Carrying and revision take only pixels seen in ``confirm_frames`` frames.
     """
 
-    dynamic: Tensor
+    moving: Tensor
     detected: bool
     prompts: int
     masked: bool
@@ -51,7 +51,10 @@ class MotionMask:
 
     def confirmed(self, frames: int) -> Tensor:
         """[H, W] bool masked pixels seen in at least ``frames`` frames."""
-        return self.dynamic & (self.seen >= frames)
+        return self.moving & (self.seen >= frames)
+
+    def state_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def no_motion(obs: Observation) -> MotionMask:
@@ -106,7 +109,7 @@ def carried_on(obs: Observation, held: MotionMask, T_pc: Tensor, cfg: Separation
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
                 cfg: SeparationConfig, segmenter: Segmenter, held: MotionMask | None = None,
-                clock: StageClock | None = None) -> MotionMask:
+                clock: Clock | None = None) -> MotionMask:
     """The motion mask of ``obs``.
 
     Args:
@@ -125,40 +128,40 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             mask, carried through ``T_pc``, keeps the segments it mostly covers with pixels
             confirmed in ``separation.confirm_frames`` frames (``separation.carry_share``;
             ``carried_on``).
-        clock: charges the stages' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
+        clock: charges the parts' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
             ``prompts`` (coarse components, box detector, filtering), ``refiner`` and ``carry``.
     """
-    lap = clock.lap if clock is not None else (lambda name: None)
+    stage = (clock or Clock(obs.depth.device, synchronise=False)).stage
     k = obs.intrinsics
-    r_g = geometric_residual(obs.depth, previous.depth, T_pc, k)
-    lap("r_g")
-    detection = detect_dynamic(r_g, cfg.geometric_threshold, area_at_resolution(cfg.min_area, k.width, k.height))
-    fired = detection.has_dynamic
-    lap("detector_ccl")
+    with stage("r_g"):
+        r_g = geometric_residual(obs.depth, previous.depth, T_pc, k)
+    with stage("detector_ccl"):
+        detection = detect_dynamic(r_g, cfg.geometric_threshold, area_at_resolution(cfg.min_area, k.width, k.height))
+        fired = detection.has_dynamic
     if not fired and held is None:
         return no_motion(obs)
-    confirmed = detection.mask() if fired else held.dynamic
-    static_render = render_static()
-    depth_render = static_render.depth.detach()
-    alpha = static_render.alpha.detach()
-    r_p = prediction_residual(obs.depth, depth_render, alpha, cfg.min_alpha)
-    coarse = r_p.valid & (r_p.value > cfg.coarse_threshold)
-    lap("r_p")
-    points = point_prompts(connected_components(coarse, 8), confirmed)
-    boxes = Boxes.empty(obs.depth.device) if segmenter.detector is None else segmenter.detector.detect(obs.rgb)
-    boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
-    candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
-    lap("prompts")
-    refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates, alpha > cfg.min_alpha))
-    radius = length_at_resolution(cfg.dilation, k.width, k.height)
-    dynamic = dilate(coarse | refined, radius)
-    age = torch.where(dynamic, 0, UNMASKED).to(torch.uint8)
-    seen = dynamic.to(torch.uint8)
-    lap("refiner")
+    confirmed = detection.mask() if fired else held.moving
+    with stage("r_p"):
+        static_render = render_static()
+        depth_render = static_render.depth.detach()
+        alpha = static_render.alpha.detach()
+        r_p = prediction_residual(obs.depth, depth_render, alpha, cfg.min_alpha)
+        coarse = r_p.valid & (r_p.value > cfg.coarse_threshold)
+    with stage("prompts"):
+        points = point_prompts(connected_components(coarse, 8), confirmed)
+        boxes = Boxes.empty(obs.depth.device) if segmenter.detector is None else segmenter.detector.detect(obs.rgb)
+        boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
+        candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
+    with stage("refiner"):
+        refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates, alpha > cfg.min_alpha))
+        radius = length_at_resolution(cfg.dilation, k.width, k.height)
+        moving = dilate(coarse | refined, radius)
+        age = torch.where(moving, 0, UNMASKED).to(torch.uint8)
+        seen = moving.to(torch.uint8)
     if held is not None:
-        carried = carried_on(obs, held, T_pc, cfg, dynamic, radius)
-        seen = torch.where(dynamic, carried.seen_before.clamp(max=254) + 1, carried.seen)
-        dynamic = dynamic | carried.stale
-        age = torch.minimum(age, carried.age)
-        lap("carry")
-    return MotionMask(dynamic, fired, int(points.shape[0]), bool(dynamic.any()), age, seen)
+        with stage("carry"):
+            carried = carried_on(obs, held, T_pc, cfg, moving, radius)
+            seen = torch.where(moving, carried.seen_before.clamp(max=254) + 1, carried.seen)
+            moving = moving | carried.stale
+            age = torch.minimum(age, carried.age)
+    return MotionMask(moving, fired, int(points.shape[0]), bool(moving.any()), age, seen)

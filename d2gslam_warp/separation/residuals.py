@@ -6,9 +6,9 @@ import torch
 import warp as wp
 from torch import Tensor
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.kernels import residuals as kernels
-from d2gslam_warp.warp_interop import torch_stream, view, warp_device
+from d2gslam_warp.warp_interop import launch, pinhole_camera
 
 
 @dataclass
@@ -34,12 +34,10 @@ def check_depths(*depths: Tensor) -> None:
                              f"{[(tuple(x.shape), x.dtype, str(x.device)) for x in depths]}")
 
 
-def launch_residual(kernel, inputs: list, shape: torch.Size, device: torch.device) -> Residual:
+def launch_residual(kernel, shape: torch.Size, device: torch.device, **inputs) -> Residual:
     value = torch.empty(shape, dtype=torch.float32, device=device)
     valid = torch.empty(shape, dtype=torch.uint8, device=device)
-    with torch_stream(device):
-        wp.launch(kernel, dim=tuple(shape), inputs=inputs, outputs=[view(value), view(valid)],
-                  device=warp_device(value))
+    launch(kernel, tuple(shape), device, **inputs, residual=value, valid=valid)
     return Residual(value, valid.bool())
 
 
@@ -56,9 +54,8 @@ def geometric_residual(depth: Tensor, depth_prev: Tensor, T_pc: Tensor, intrinsi
     check_depths(depth, depth_prev)
     k = intrinsics
     T = wp.mat44(*T_pc.detach().to("cpu", torch.float32).reshape(-1).tolist())
-    return launch_residual(kernels.geometric_residual_kernel,
-                           [view(depth.contiguous()), view(depth_prev.contiguous()), T, k.fx, k.fy, k.cx, k.cy],
-                           depth.shape, depth.device)
+    return launch_residual(kernels.geometric_residual_kernel, depth.shape, depth.device, depth=depth.contiguous(),
+                           depth_prev=depth_prev.contiguous(), T_pc=T, camera=pinhole_camera(k))
 
 
 def prediction_residual(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, min_alpha: float) -> Residual:
@@ -70,6 +67,6 @@ def prediction_residual(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, mi
         alpha: [H, W] float32 rendered alpha; pixels at or below ``min_alpha`` are invalid.
     """
     check_depths(depth, rendered_depth, alpha)
-    return launch_residual(kernels.prediction_residual_kernel,
-                           [view(depth.contiguous()), view(rendered_depth.contiguous()), view(alpha.contiguous()),
-                            float(min_alpha)], depth.shape, depth.device)
+    return launch_residual(kernels.prediction_residual_kernel, depth.shape, depth.device, depth=depth.contiguous(),
+                           rendered_depth=rendered_depth.contiguous(), alpha=alpha.contiguous(),
+                           min_alpha=float(min_alpha))

@@ -30,18 +30,25 @@ class RecentFrame:
     Attributes:
         obs: the frame.
         T_cw: [4, 4] its estimated world-to-camera pose.
-        dynamic: [H, W] bool its motion mask of record so far.
+        moving: [H, W] bool its motion mask so far.
     """
 
     obs: Observation
     T_cw: Tensor
-    dynamic: Tensor
+    moving: Tensor
+
+    def state_dict(self) -> dict:
+        return {"obs": self.obs.state_dict(), "T_cw": self.T_cw, "moving": self.moving}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "RecentFrame":
+        return cls(Observation.from_state(state["obs"]), state["T_cw"], state["moving"])
 
 
 def revise_backwards(recent: list[RecentFrame], confirmed: Tensor,
                      cfg: SeparationConfig) -> list[tuple[RecentFrame, Tensor]]:
     """Carry ``confirmed`` [H, W] bool, the confirmed part of the last frame's mask, back through
-    the earlier frames of ``recent`` (oldest first), updating their ``dynamic`` masks in place.
+    the earlier frames of ``recent`` (oldest first), updating their ``moving`` masks in place.
 
     Returns:
         (frame, added [H, W] bool pixels) for each earlier frame whose mask grew, newest first; the
@@ -57,9 +64,9 @@ def revise_backwards(recent: list[RecentFrame], confirmed: Tensor,
         grown = grow_carried(carried, earlier.obs.depth, cfg.depth_step, cfg.carry_share)
         if not bool(grown.any()):
             break
-        added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.dynamic
+        added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.moving
         if bool(added.any()):
-            earlier.dynamic = earlier.dynamic | added
+            earlier.moving = earlier.moving | added
             revised.append((earlier, added))
         carried_from, T_lw = grown, earlier.T_cw
     return revised

@@ -13,7 +13,7 @@ frame land behind the keyframe's point (negative) and are left alone.
 import torch
 from torch import Tensor
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import Detection
 from d2gslam_warp.separation.residuals import geometric_residual

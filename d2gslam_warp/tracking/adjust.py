@@ -5,7 +5,7 @@ the new keyframe was joined to (``tracking/graph.py``), the oldest of the window
 ones held fixed. At the end of the run, a final pass over every keyframe and every edge, the first
 keyframe held fixed. Each adjustment returns the world-frame motion of every keyframe,
 ``T_wc_new @ inverse(T_wc_old)``; the pipeline moves with it the keyframes, the frames that
-follow each keyframe and the static Gaussians it anchors (``slam.py``).
+follow each keyframe and the static Gaussians it anchors (``pipeline.py``).
 """
 
 from dataclasses import dataclass
@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.config import BundleConfig
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.resolution import length_at_resolution, scale_to_resolution
 from d2gslam_warp.tracking.dba import SolveReport, bundle_adjust
@@ -86,3 +86,10 @@ class BundleAdjuster:
                                       iterations, self.robust_scale)
         motion[index] = after @ se3_inverse(before)
         return Adjustment(motion, len(nodes), len(pairs), report)
+
+    def state_dict(self) -> dict:
+        return {"graph": self.graph.state_dict(), "joined": list(self.joined)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.graph.load_state_dict(state["graph"])
+        self.joined = list(state["joined"])

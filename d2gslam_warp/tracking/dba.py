@@ -13,13 +13,12 @@ import math
 from dataclasses import dataclass
 
 import torch
-import warp as wp
 from torch import Tensor
 
 import d2gslam_warp.kernels.dba as kernels
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
-from d2gslam_warp.warp_interop import torch_stream, view, warp_device
+from d2gslam_warp.warp_interop import launch, launch_adjoint, pinhole_camera
 
 TRIU_ROWS, TRIU_COLS = torch.triu_indices(kernels.BLOCK, kernels.BLOCK)
 """Row and column of each stored entry of an edge's upper triangle (the kernel's order)."""
@@ -108,34 +107,19 @@ def pixel_jacobians(T_wc: Tensor, corr: Correspondences, intr: Intrinsics, first
     T_src = T_wc[corr.src[first:last]].float().contiguous()
     T_dst = se3_inverse(T_wc[corr.dst[first:last]].float()).contiguous()
     zeros = torch.zeros(n, 6, device=dev)
-    inputs = [view(corr.pixels[lo:hi].contiguous(), wp.vec2), view(corr.depth[lo:hi].contiguous()),
-              view(corr.target[lo:hi].contiguous(), wp.vec2), view(edge), view(T_src, wp.mat44),
-              view(T_dst, wp.mat44), intr.fx, intr.fy, intr.cx, intr.cy, view(zeros, wp.spatial_vector),
-              view(zeros, wp.spatial_vector)]
-    residual = torch.zeros(n, 2, device=dev)
-    valid = torch.zeros(n, dtype=torch.int32, device=dev)
-    outputs = [view(residual, wp.vec2), view(valid)]
-    # Adjoints of the inputs other than the perturbations are accumulated by the adjoint launch and
-    # never read; one scratch set (kept referenced while the views are in use) serves both launches,
-    # as does one scratch copy of the outputs.
-    scratch = [torch.zeros(n, 2, device=dev), torch.zeros(n, device=dev), torch.zeros(n, 2, device=dev),
-               torch.zeros_like(T_src), torch.zeros_like(T_dst), torch.zeros_like(residual), torch.zeros_like(valid)]
-    scratch_in = [view(scratch[0], wp.vec2), view(scratch[1]), view(scratch[2], wp.vec2), None,
-                  view(scratch[3], wp.mat44), view(scratch[4], wp.mat44), 0.0, 0.0, 0.0, 0.0]
-    scratch_out = [view(scratch[5], wp.vec2), view(scratch[6])]
+    args = {"pixels": corr.pixels[lo:hi].contiguous(), "depth": corr.depth[lo:hi].contiguous(),
+            "target": corr.target[lo:hi].contiguous(), "edge": edge, "T_wc_src": T_src, "T_cw_dst": T_dst,
+            "camera": pinhole_camera(intr), "xi_src": zeros, "xi_dst": zeros,
+            "residual": torch.zeros(n, 2, device=dev), "valid": torch.zeros(n, dtype=torch.int32, device=dev)}
+    launch(kernels.residual_kernel, n, dev, **args)
     rows = []
-    with torch_stream(dev):
-        wdev = warp_device(T_wc)
-        wp.launch(kernels.residual_kernel, dim=n, inputs=inputs, outputs=outputs, device=wdev)
-        for component in range(2):
-            seed = torch.zeros(n, 2, device=dev)
-            seed[:, component] = 1.0
-            d_src, d_dst = torch.zeros(n, 6, device=dev), torch.zeros(n, 6, device=dev)
-            wp.launch(kernels.residual_kernel, dim=n, inputs=inputs, outputs=scratch_out,
-                      adj_inputs=scratch_in + [view(d_src, wp.spatial_vector), view(d_dst, wp.spatial_vector)],
-                      adj_outputs=[view(seed, wp.vec2), None], adjoint=True, device=wdev)
-            rows += [d_src, d_dst]
-    return PixelJacobians(residual, valid, *rows)
+    for component in range(2):
+        seed = torch.zeros(n, 2, device=dev)
+        seed[:, component] = 1.0
+        d_src, d_dst = torch.zeros(n, 6, device=dev), torch.zeros(n, 6, device=dev)
+        launch_adjoint(kernels.residual_kernel, n, dev, args, {"residual": seed, "xi_src": d_src, "xi_dst": d_dst})
+        rows += [d_src, d_dst]
+    return PixelJacobians(args["residual"], args["valid"], *rows)
 
 
 def edge_blocks(jac: PixelJacobians, confidence: Tensor, offsets: Tensor, scale: float) -> Tensor:
@@ -147,13 +131,9 @@ def edge_blocks(jac: PixelJacobians, confidence: Tensor, offsets: Tensor, scale:
     """
     e = offsets.shape[0] - 1
     out = torch.zeros(e, kernels.ENTRIES, dtype=torch.float64, device=confidence.device)
-    with torch_stream(confidence.device):
-        wp.launch(kernels.normal_equations_kernel, dim=(e, kernels.ENTRIES), device=warp_device(confidence),
-                  inputs=[view(jac.residual, wp.vec2), view(jac.valid), view(confidence.contiguous()),
-                          view(jac.u_src, wp.spatial_vector), view(jac.u_dst, wp.spatial_vector),
-                          view(jac.v_src, wp.spatial_vector), view(jac.v_dst, wp.spatial_vector),
-                          view(offsets.int().contiguous()), float(scale)],
-                  outputs=[view(out)])
+    launch(kernels.normal_equations_kernel, (e, kernels.ENTRIES), confidence.device, residual=jac.residual,
+           valid=jac.valid, confidence=confidence.contiguous(), jac_u_src=jac.u_src, jac_u_dst=jac.u_dst,
+           jac_v_src=jac.v_src, jac_v_dst=jac.v_dst, offsets=offsets.int().contiguous(), scale=float(scale), out=out)
     return out
 
 

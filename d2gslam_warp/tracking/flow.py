@@ -18,7 +18,7 @@ import numpy as np
 
 PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
-"""DIS presets by name (``tracking.dba_flow_preset``)."""
+"""DIS presets by name (``dba.flow_preset``)."""
 
 
 @dataclass

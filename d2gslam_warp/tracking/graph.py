@@ -10,11 +10,13 @@ correspondences depend on the images and the masks, not on the poses, so each ed
 once, when its newer keyframe arrives, and reused by every later adjustment.
 """
 
+from dataclasses import fields
+
 import numpy as np
 import torch
 
 from d2gslam_warp.config import BundleConfig
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.tracking.dba import Correspondences
 from d2gslam_warp.tracking.flow import EdgePixels, edge_pixels, grey, grid, pair_flows, widen
 
@@ -110,3 +112,22 @@ class KeyframeGraph:
             pixels=cat("pixels", (2,)), depth=cat("depth", ()), target=cat("target", (2,)),
             confidence=cat("confidence", ()))
         return corr, pairs
+
+    def state_dict(self) -> dict:
+        """The keyframes' images and the edges, as tensors (the settings come from the config)."""
+        def tensor(a: np.ndarray | None) -> torch.Tensor | None:
+            return None if a is None else torch.from_numpy(a)
+
+        return {"grey": [tensor(a) for a in self.grey], "depth": [tensor(a) for a in self.depth],
+                "moving": [tensor(a) for a in self.moving],
+                "edges": [[i, j, {f.name: tensor(getattr(e, f.name)) for f in fields(e)}]
+                          for (i, j), e in self.edges.items()]}
+
+    def load_state_dict(self, state: dict) -> None:
+        def array(t: torch.Tensor | None) -> np.ndarray | None:
+            return None if t is None else t.numpy()
+
+        self.grey = [array(t) for t in state["grey"]]
+        self.depth = [array(t) for t in state["depth"]]
+        self.moving = [array(t) for t in state["moving"]]
+        self.edges = {(i, j): EdgePixels(**{name: array(t) for name, t in e.items()}) for i, j, e in state["edges"]}

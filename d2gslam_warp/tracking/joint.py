@@ -11,7 +11,7 @@ Gaussians free as well, they took up the pose error: a perturbed pose ended furt
 truth while the loss fell).
 
 When the dynamic map is mature enough for this is the caller's decision
-(:meth:`d2gslam_warp.mapping.dynamic_mapping.DynamicMapping.mature`).
+(:meth:`d2gslam_warp.mapping.dynamic_stage.DynamicMappingStage.mature`).
 """
 
 from torch import Tensor

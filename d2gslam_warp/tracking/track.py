@@ -17,6 +17,7 @@ from torch import Tensor
 from d2gslam_warp.config import TrackingConfig
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_exp
+from d2gslam_warp.losses import photometric_geometric_loss
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import RenderOutput, render
 
@@ -36,27 +37,6 @@ class TrackingResult:
     iterations: int
     loss: float
     pixels: int
-
-
-def photometric_geometric_loss(obs: Observation, out: RenderOutput, min_alpha: float, lambda_color: float,
-                               lambda_depth: float, mask: Tensor | None = None) -> tuple[Tensor, int]:
-    """Masked ``lambda_c`` colour L1 + ``lambda_d`` depth L1 and the number of pixels used.
-
-    Args:
-        obs: the observed frame.
-        out: the render at the pose being evaluated.
-        min_alpha: pixels with a smaller rendered alpha are left out.
-        mask: optional [H, W] bool pixels allowed in the loss (e.g. static pixels).
-    """
-    use = (obs.depth > 0) & (out.alpha.detach() > min_alpha)
-    if mask is not None:
-        use &= mask
-    n = int(use.sum())
-    if n == 0:
-        return out.color.sum() * 0.0, 0
-    l_color = (out.color - obs.rgb).abs().sum(dim=-1)[use].mean()
-    l_depth = (out.expected_depth() - obs.depth).abs()[use].mean()
-    return lambda_color * l_color + lambda_depth * l_depth, n
 
 
 def track(static: StaticMap, obs: Observation, T_cw_init: Tensor, cfg: TrackingConfig,

@@ -14,8 +14,16 @@ import time
 import numpy as np
 import viser
 
-from d2gslam_warp.view.content import (dynamic_splats, first_frame_viewpoint, path_segments, pose_wxyz_position,
-                                       static_splats, tinted, visible)
+from d2gslam_warp.pipeline_view import PipelineView
+from d2gslam_warp.view.content import (
+    dynamic_splats,
+    first_frame_viewpoint,
+    path_segments,
+    pose_wxyz_position,
+    static_splats,
+    tinted,
+    visible,
+)
 from d2gslam_warp.view.server import CURRENT_COLOUR, ESTIMATED_COLOUR, set_initial_camera
 
 
@@ -44,8 +52,8 @@ class LiveView:
         """Whether enough time has passed since the last redraw (module docstring)."""
         return time.perf_counter() - self.last_end >= max(self.min_period, self.budget * self.last_cost)
 
-    def offer(self, slam, rgb: np.ndarray, mask: np.ndarray, force: bool = False) -> bool:
-        """Redraw from ``slam`` (a ``StaticSlam``) after its latest frame, if due (or ``force``).
+    def offer(self, view: PipelineView, rgb: np.ndarray, mask: np.ndarray, force: bool = False) -> bool:
+        """Redraw from the pipeline's ``view`` after its latest frame, if due (or ``force``).
 
         Args:
             rgb: [H, W, 3] uint8 RGB of the latest frame; mask: [H, W] bool its motion mask.
@@ -56,29 +64,30 @@ class LiveView:
         if not (force or self.due()):
             return False
         start = time.perf_counter()
-        self.draw(slam, rgb, mask)
+        self.draw(view, rgb, mask)
         end = time.perf_counter()
         self.last_cost, self.last_end = end - start, end
         self.redraws += 1
         self.seconds += self.last_cost
         return True
 
-    def draw(self, slam, rgb: np.ndarray, mask: np.ndarray) -> None:
+    def draw(self, view: PipelineView, rgb: np.ndarray, mask: np.ndarray) -> None:
         scene = self.server.scene
-        g = static_splats(slam.map.gaussians())
+        g = static_splats(view.static_gaussians())
         scene.add_gaussian_splats("/map/static", g.centers, g.covariances, g.rgbs, g.opacities)
-        poses = np.stack([T.detach().cpu().numpy().astype(np.float64) for T in slam.poses_wc])
+        poses = view.poses_wc().cpu().numpy().astype(np.float64)
         if self.redraws == 0:
             set_initial_camera(self.server, first_frame_viewpoint(poses[0], g.centers))
-        now = float(slam.recent[-1].obs.timestamp - slam.first_timestamp) if slam.recent else 0.0
-        if slam.dynamic is not None and len(slam.dynamic.map):
-            d = visible(dynamic_splats(slam.dynamic.map.gaussians(), now), self.min_opacity)
+        latest = view.latest()
+        now = view.time_of(latest.timestamp) if latest is not None else 0.0
+        if view.dynamic_gaussians:
+            d = visible(dynamic_splats(view.dynamic_map(), now), self.min_opacity)
             if len(d):
                 scene.add_gaussian_splats("/map/dynamic", d.centers, d.covariances, d.rgbs, d.opacities)
         if len(poses) > 1:
             scene.add_line_segments("/trajectory/estimated", path_segments(poses), ESTIMATED_COLOUR, thickness=2.0,
                                     thickness_units="screen")
-        k = slam.recent[-1].obs.intrinsics if slam.recent else None
+        k = latest.intrinsics if latest is not None else None
         if k is not None:
             wxyz, position = pose_wxyz_position(poses[-1])
             scene.add_camera_frustum("/frames/current", 2.0 * math.atan(0.5 * k.height / k.fy), k.width / k.height,

@@ -7,10 +7,8 @@ front from the last composited Gaussian, recovering the transmittance from the f
 
 import warp as wp
 
-ALPHA_MIN = 1.0 / 255.0
-ALPHA_MAX = 0.99
-T_MIN = 1.0e-4
-"""Compositing stops before the Gaussian that would take the transmittance below this."""
+from .constants import ALPHA_MAX, ALPHA_MIN, T_MIN
+from .tiles import TileGrid
 
 
 @wp.func
@@ -22,13 +20,14 @@ def gaussian_power(mean: wp.vec2, conic: wp.vec3, px: float, py: float) -> float
 
 
 @wp.func
-def pixel_of_thread(tid: int, tile_size: int, tiles_x: int) -> wp.vec3i:
+def pixel_of_thread(tid: int, grid: TileGrid) -> wp.vec3i:
     """(tile, px, py) of a thread: tile-major order, row-major inside the tile."""
+    tile_size = grid.tile_size
     tile_pixels = tile_size * tile_size
     tile = tid // tile_pixels
     local = tid - tile * tile_pixels
-    ty = tile // tiles_x
-    tx = tile - ty * tiles_x
+    ty = tile // grid.tiles_x
+    tx = tile - ty * grid.tiles_x
     return wp.vec3i(tile, tx * tile_size + local % tile_size, ty * tile_size + local // tile_size)
 
 
@@ -42,10 +41,7 @@ def composite_forward_kernel(
     colors: wp.array(dtype=wp.vec3),  # [K]
     depths: wp.array(dtype=float),  # [K] metres
     background: wp.array(dtype=wp.vec3),  # [1] RGB added with the final transmittance
-    width: int,
-    height: int,
-    tile_size: int,
-    tiles_x: int,
+    grid: TileGrid,  # the image's tiles
     out_color: wp.array(dtype=wp.vec3),  # out [H * W]
     out_depth: wp.array(dtype=float),  # out [H * W] alpha-weighted depth
     out_alpha: wp.array(dtype=float),  # out [H * W]
@@ -53,10 +49,10 @@ def composite_forward_kernel(
     last_index: wp.array(dtype=wp.int32),  # out [H * W] one past the last composited sorted entry
 ):
     """Front-to-back compositing of colour, depth and alpha for one pixel."""
-    pix = pixel_of_thread(wp.tid(), tile_size, tiles_x)
+    pix = pixel_of_thread(wp.tid(), grid)
     px = pix[1]
     py = pix[2]
-    if px >= width or py >= height:
+    if px >= grid.width or py >= grid.height:
         return
     start = ranges[pix[0], 0]
     end = ranges[pix[0], 1]
@@ -82,7 +78,7 @@ def composite_forward_kernel(
         depth += depths[g] * weight
         T = T_next
         last = k + 1
-    p = py * width + px
+    p = py * grid.width + px
     out_color[p] = color + background[0] * T
     out_depth[p] = depth
     out_alpha[p] = 1.0 - T
@@ -104,10 +100,7 @@ def composite_backward_kernel(
     colors: wp.array(dtype=wp.vec3),  # [K]
     depths: wp.array(dtype=float),  # [K]
     background: wp.array(dtype=wp.vec3),  # [1] RGB added with the final transmittance
-    width: int,
-    height: int,
-    tile_size: int,
-    tiles_x: int,
+    grid: TileGrid,  # the image's tiles
     final_T: wp.array(dtype=float),  # [H * W] from the forward pass
     last_index: wp.array(dtype=wp.int32),  # [H * W] from the forward pass
     grad_color: wp.array(dtype=wp.vec3),  # [H * W] dL/d colour
@@ -125,12 +118,12 @@ def composite_backward_kernel(
     over the tile's block first (``wp.tile_sum``) was measured slower on an H100, because most
     (tile, Gaussian) pairs have few contributing pixels while the block sum costs the same for all.
     """
-    pix = pixel_of_thread(wp.tid(), tile_size, tiles_x)
+    pix = pixel_of_thread(wp.tid(), grid)
     px = pix[1]
     py = pix[2]
-    if px >= width or py >= height:
+    if px >= grid.width or py >= grid.height:
         return
-    p = py * width + px
+    p = py * grid.width + px
     start = ranges[pix[0], 0]
     last = last_index[p]
     fpx = float(px)

@@ -6,10 +6,10 @@ pose); ``footprint_kernel`` produces integer tile ranges and has no backward.
 
 import warp as wp
 
-LOW_PASS = 0.3
-"""Added to the diagonal of every 2D covariance, pixels^2."""
-ALPHA_MIN = 1.0 / 255.0
-"""Contributions with a smaller alpha are skipped."""
+from ..camera import PinholeCamera
+from .constants import ALPHA_MIN, CLAMP_MARGIN, LOW_PASS
+from .tiles import TileGrid
+
 mat23 = wp.types.matrix(shape=(2, 3), dtype=float)
 
 
@@ -18,13 +18,7 @@ def project_kernel(
     means: wp.array(dtype=wp.vec3),  # [K] world metres
     covs: wp.array(dtype=wp.mat33),  # [K] world covariances, m^2
     T_cw: wp.array(dtype=wp.mat44),  # [K] world-to-camera, one (broadcast) entry per Gaussian
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    width: float,
-    height: float,
-    near: float,
+    camera: PinholeCamera,  # intrinsics, pixels; near plane, metres
     means2d: wp.array(dtype=wp.vec2),  # out [K] pixels
     conics: wp.array(dtype=wp.vec3),  # out [K] (a, b, c) of the inverse 2D covariance, 1/pixels^2
     depths: wp.array(dtype=float),  # out [K] camera z, metres; 0 marks a culled Gaussian
@@ -38,14 +32,20 @@ def project_kernel(
     T = T_cw[i]
     rot = wp.mat33(T[0, 0], T[0, 1], T[0, 2], T[1, 0], T[1, 1], T[1, 2], T[2, 0], T[2, 1], T[2, 2])
     p = rot @ means[i] + wp.vec3(T[0, 3], T[1, 3], T[2, 3])
-    if p[2] < near:
+    if p[2] < camera.near:
         means2d[i] = wp.vec2(0.0, 0.0)
         conics[i] = wp.vec3(0.0, 0.0, 0.0)
         depths[i] = 0.0
         return
+    fx = camera.fx
+    fy = camera.fy
+    cx = camera.cx
+    cy = camera.cy
+    width = camera.width
+    height = camera.height
     inv_z = 1.0 / p[2]
-    xn = wp.clamp(p[0] * inv_z, -(cx + 0.15 * width) / fx, (1.15 * width - cx) / fx)
-    yn = wp.clamp(p[1] * inv_z, -(cy + 0.15 * height) / fy, (1.15 * height - cy) / fy)
+    xn = wp.clamp(p[0] * inv_z, -(cx + CLAMP_MARGIN * width) / fx, ((1.0 + CLAMP_MARGIN) * width - cx) / fx)
+    yn = wp.clamp(p[1] * inv_z, -(cy + CLAMP_MARGIN * height) / fy, ((1.0 + CLAMP_MARGIN) * height - cy) / fy)
     jac = mat23(fx * inv_z, 0.0, -fx * xn * inv_z, 0.0, fy * inv_z, -fy * yn * inv_z)
     jw = jac @ rot
     cov2 = jw @ covs[i] @ wp.transpose(jw)
@@ -69,9 +69,7 @@ def footprint_kernel(
     conics: wp.array(dtype=wp.vec3),  # [K]
     depths: wp.array(dtype=float),  # [K] 0 = culled
     opacities: wp.array(dtype=float),  # [K]
-    width: int,
-    height: int,
-    tile_size: int,
+    grid: TileGrid,  # the image's tiles
     tile_rects: wp.array(dtype=wp.vec4i),  # out [K] tiles [x0, x1) x [y0, y1)
     tile_counts: wp.array(dtype=wp.int32),  # out [K] number of tiles touched
 ):
@@ -94,12 +92,11 @@ def footprint_kernel(
     lam = mid + wp.sqrt(wp.max(mid * mid - det, 0.0))
     r = wp.int32(wp.ceil(wp.sqrt(2.0 * lam * wp.log(o / ALPHA_MIN))))
     m = means2d[i]
-    tiles_x = (width + tile_size - 1) // tile_size
-    tiles_y = (height + tile_size - 1) // tile_size
-    x0 = wp.clamp(wp.int32(wp.floor((m[0] - float(r)) / float(tile_size))), 0, tiles_x)
-    x1 = wp.clamp(wp.int32(wp.floor((m[0] + float(r)) / float(tile_size))) + 1, 0, tiles_x)
-    y0 = wp.clamp(wp.int32(wp.floor((m[1] - float(r)) / float(tile_size))), 0, tiles_y)
-    y1 = wp.clamp(wp.int32(wp.floor((m[1] + float(r)) / float(tile_size))) + 1, 0, tiles_y)
+    tile_size = float(grid.tile_size)
+    x0 = wp.clamp(wp.int32(wp.floor((m[0] - float(r)) / tile_size)), 0, grid.tiles_x)
+    x1 = wp.clamp(wp.int32(wp.floor((m[0] + float(r)) / tile_size)) + 1, 0, grid.tiles_x)
+    y0 = wp.clamp(wp.int32(wp.floor((m[1] - float(r)) / tile_size)), 0, grid.tiles_y)
+    y1 = wp.clamp(wp.int32(wp.floor((m[1] + float(r)) / tile_size)) + 1, 0, grid.tiles_y)
     if x1 <= x0 or y1 <= y0:
         return
     tile_rects[i] = wp.vec4i(x0, x1, y0, y1)

@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import load_app
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.tracking.dba import normal_equations
 
 

@@ -4,9 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.eval.mesh import depth_l1, raycast_depth, sample_points, surface_metrics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 from d2gslam_warp.tsdf import read_mesh_arrays
 

@@ -9,10 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from d2gslam_warp.data.frame import Frame, Intrinsics
+from d2gslam_warp.data.frame import Frame
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.eval.peer_odometry import open3d_rgbd_odometry, pyramid_iterations
 from d2gslam_warp.eval.trajectory import ate
+from d2gslam_warp.geometry.camera import Intrinsics
 
 REPO = Path(__file__).resolve().parents[2]
 APP = REPO / "apps" / "peer_open3d_odometry.py"

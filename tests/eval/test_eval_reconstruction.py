@@ -5,8 +5,9 @@ import math
 import pytest
 import torch
 
-from d2gslam_warp.eval.image import psnr, ssim, ssim_masked
+from d2gslam_warp.eval.image import psnr, ssim_masked
 from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
+from d2gslam_warp.losses import ssim
 
 
 def test_whole_image_and_region_scores():

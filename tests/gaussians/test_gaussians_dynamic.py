@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.render import Camera, render, slice_dynamic
 
 
@@ -28,7 +29,7 @@ def random_static(device, n: int, seed: int) -> StaticMap:
 
 
 def camera(device) -> Camera:
-    return Camera(torch.eye(4, device=device), 60.0, 60.0, 31.5, 23.5, 64, 48)
+    return Camera(torch.eye(4, device=device), Intrinsics(60.0, 60.0, 31.5, 23.5, 64, 48))
 
 
 @pytest.mark.parametrize("device", DEVICES)

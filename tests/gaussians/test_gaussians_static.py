@@ -3,6 +3,7 @@
 import torch
 
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
 from d2gslam_warp.render import Camera, render
 
@@ -35,7 +36,7 @@ def test_followers_render_from_the_moved_keyframe_as_before():
     static = anchored_map()
     group = static.anchor == 1
     T_cw = se3_exp(torch.tensor([0.05, -0.02, 0.1, 0.02, -0.03, 0.01]))
-    camera = lambda T: Camera(T, 60.0, 60.0, 31.5, 23.5, 64, 48)  # noqa: E731
+    camera = lambda T: Camera(T, Intrinsics(60.0, 60.0, 31.5, 23.5, 64, 48))  # noqa: E731
     only = StaticMap("cpu")
     only.append({f: getattr(static, f).detach()[group] for f in static.SHAPES})
     before = render(camera(T_cw), only.gaussians())

@@ -1,10 +1,12 @@
-"""Pinhole projection against OpenCV, and back-projection round trips."""
+"""The intrinsics record, pinhole projection against OpenCV, and back-projection round trips."""
 
 import cv2
 import numpy as np
+import pytest
 import torch
 
-from d2gslam_warp.geometry.camera import backproject, pixel_grid, project
+from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics, backproject, pixel_grid, project
 
 K_NP = np.array([[525.0, 0.0, 319.5], [0.0, 521.0, 239.5], [0.0, 0.0, 1.0]])
 
@@ -51,3 +53,18 @@ def test_backproject_principal_point_and_zero_depth():
     points = backproject(depth, K)
     assert points[1, 2].tolist() == [0.0, 0.0, 2.0]  # the principal point (u, v) = (2, 1)
     assert torch.count_nonzero(points[0]) == 0
+
+
+def test_intrinsics_name_the_bad_value_in_one_line():
+    for kwargs, needle in ((dict(fx=0.0), "fx=0.0"), (dict(height=0), "64x0"), (dict(near=-0.1), "near=-0.1")):
+        values = dict(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48) | kwargs
+        with pytest.raises(InputError, match=needle) as error:
+            Intrinsics(**values)
+        assert "\n" not in str(error.value)
+
+
+def test_intrinsics_resize_keeps_pixel_edges_and_the_near_plane():
+    k = Intrinsics(50.0, 52.0, 31.5, 23.5, 64, 48, near=0.2).resized(32, 24)
+    assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height, k.near) == (25.0, 26.0, 15.5, 11.5, 32, 24, 0.2)
+    np.testing.assert_array_equal(k.K, [[25.0, 0.0, 15.5], [0.0, 26.0, 11.5], [0.0, 0.0, 1.0]])
+    assert Intrinsics(1.0, 1.0, 0.0, 0.0, 2, 2).near == 0.01

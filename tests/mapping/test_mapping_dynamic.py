@@ -7,8 +7,9 @@ from d2gslam_warp.config import DynamicConfig, MappingConfig, TrackingConfig
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
-from d2gslam_warp.mapping.dynamic_mapping import DynamicMapping
 from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, optimise_dynamic
+from d2gslam_warp.mapping.dynamic_stage import DynamicMappingStage
+
 
 def test_static_gaussians_on_a_moving_object_are_converted_not_duplicated():
     """Frame 0 mapped the patch as static; when it moves, its Gaussians become dynamic (none are
@@ -77,7 +78,7 @@ def test_maturity_needs_frames_and_a_prediction_of_the_moving_content():
     static = StaticMap("cpu")
     static.append({f: torch.cat([a.detach(), b.detach()]) for f, a, b in
                    zip(static.SHAPES, background.parameters().values(), obj.parameters().values())})
-    mapping = DynamicMapping(DynamicConfig(iterations=0), MappingConfig(), torch.device("cpu"), seed=0)
+    mapping = DynamicMappingStage(DynamicConfig(iterations=0), MappingConfig(), torch.device("cpu"), seed=0)
     tracking = TrackingConfig()
     for i in range(3):
         obs, mask = observe(i, i / 30, background, obj)

@@ -5,8 +5,8 @@ import numpy as np
 import torch
 
 from d2gslam_warp.config import load_config
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.rotation import quat_to_matrix
 from d2gslam_warp.mapping.expansion import add_pixels, densify, unobserved_pixels
 from d2gslam_warp.observation import Observation

@@ -8,10 +8,12 @@ from test_mapping_expansion import striped_frame
 from d2gslam_warp.config import load_config
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.eval.image import psnr
+from d2gslam_warp.eval.reconstruction import render_quality
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.mapping.expansion import add_pixels
-from d2gslam_warp.mapping.optimise import Keyframe, optimise_map, render_quality
+from d2gslam_warp.mapping.keyframes import Keyframe
+from d2gslam_warp.mapping.optimise import optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 
@@ -31,10 +33,10 @@ def test_iterations_raise_psnr_of_every_keyframe(static_synthetic, device):
         T_wc = torch.linalg.inv(T_wc0) @ torch.tensor(sequence.gt_poses()[index], dtype=torch.float32,
                                                       device=device)
         add_pixels(static, obs, T_wc, obs.depth > 0, 2, config.mapping.initial_opacity, generator)
-        keyframes.append(Keyframe(obs, se3_inverse(T_wc)))
-    before = [render_quality(static, kf.obs, kf.T_cw) for kf in keyframes]
+        keyframes.append(Keyframe(obs.index, obs, se3_inverse(T_wc)))
+    before = [render_quality(static.gaussians(), kf.obs, kf.T_cw) for kf in keyframes]
     optimise_map(static, keyframes, config.mapping, generator)
-    after = [render_quality(static, kf.obs, kf.T_cw) for kf in keyframes]
+    after = [render_quality(static.gaussians(), kf.obs, kf.T_cw) for kf in keyframes]
     for (psnr_before, l1_before), (psnr_after, l1_after) in zip(before, after):
         assert psnr_after > psnr_before + 3.0, (before, after)
         assert l1_after <= l1_before, (before, after)
@@ -54,7 +56,7 @@ def test_densification_fits_texture_finer_than_the_seeding():
         add_pixels(static, obs, torch.eye(4), obs.depth > 0, 9, 0.5, generator)
         config = load_config(None, ["mapping.iterations=60", f"mapping.densify_every={every}",
                                     "mapping.densify_downsample=1"])
-        optimise_map(static, [Keyframe(obs, torch.eye(4))], config.mapping, generator)
+        optimise_map(static, [Keyframe(obs.index, obs, torch.eye(4))], config.mapping, generator)
         with torch.no_grad():
             color = render(obs.camera(torch.eye(4)), static.gaussians()).color.clamp(0, 1)
         valid = obs.depth > 0

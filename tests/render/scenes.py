@@ -10,6 +10,7 @@ import math
 import numpy as np
 import torch
 
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import so3_exp
 from d2gslam_warp.render.types import Camera, DynamicGaussians, StaticGaussians
 
@@ -37,14 +38,15 @@ def make_camera(device, width: int = 64, height: int = 48, f: float = 60.0, T_cw
     """Pinhole camera with principal point at the image centre and pose ``T_cw`` (identity if None)."""
     T = torch.tensor(np.eye(4) if T_cw is None else T_cw, dtype=torch.float32, device=device)
     T.requires_grad_(requires_grad)
-    return Camera(T, f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height, near)
+    return Camera(T, Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height, near))
 
 
 def unproject(camera: Camera, uv, z) -> np.ndarray:
     """[K, 3] float64 world points seen at pixels ``uv`` [K, 2] with camera depths ``z`` [K]."""
     uv = np.asarray(uv, np.float64).reshape(-1, 2)
     z = np.broadcast_to(np.asarray(z, np.float64), (uv.shape[0],))
-    p_c = np.stack([(uv[:, 0] - camera.cx) / camera.fx * z, (uv[:, 1] - camera.cy) / camera.fy * z, z], axis=1)
+    k = camera.intrinsics
+    p_c = np.stack([(uv[:, 0] - k.cx) / k.fx * z, (uv[:, 1] - k.cy) / k.fy * z, z], axis=1)
     T = camera.T_cw.detach().cpu().double().numpy()
     R, t = T[:3, :3], T[:3, 3]
     return (p_c - t) @ R  # R^T (p_c - t), row-wise
@@ -78,7 +80,7 @@ def empty_dynamic(device) -> DynamicGaussians:
 def random_static(rng: np.random.Generator, camera: Camera, n: int, device, depth=(1.5, 5.0),
                   log_scale=(-3.5, -1.8), logit=(-1.5, 3.0), margin: float = 0.2) -> StaticGaussians:
     """N static Gaussians seen within the image enlarged by ``margin`` of its size on every side."""
-    W, H = camera.width, camera.height
+    W, H = camera.intrinsics.width, camera.intrinsics.height
     uv = np.stack([rng.uniform(-margin * W, (1 + margin) * W, n), rng.uniform(-margin * H, (1 + margin) * H, n)], 1)
     means = unproject(camera, uv, rng.uniform(*depth, n))
     return static_set(device, means, rng.uniform(*log_scale, (n, 3)), rng.normal(size=(n, 4)),
@@ -89,7 +91,7 @@ def random_dynamic(rng: np.random.Generator, camera: Camera, m: int, device, tim
                    depth=(1.5, 5.0), log_scale=(-3.5, -1.8), log_scale_t=(-1.5, -0.5), logit=(-1.0, 3.0),
                    margin: float = 0.2) -> DynamicGaussians:
     """M dynamic Gaussians with random 4D rotations, mean times within 0.3 s of ``time``."""
-    W, H = camera.width, camera.height
+    W, H = camera.intrinsics.width, camera.intrinsics.height
     uv = np.stack([rng.uniform(-margin * W, (1 + margin) * W, m), rng.uniform(-margin * H, (1 + margin) * H, m)], 1)
     xyz = unproject(camera, uv, rng.uniform(*depth, m))
     means = np.concatenate([xyz, time + rng.uniform(-0.3, 0.3, (m, 1))], axis=1)
@@ -113,7 +115,7 @@ def edge_static(rng: np.random.Generator, camera: Camera, device) -> StaticGauss
     the Jacobian clamp, large ones spanning many tiles, and small ones centred on tile borders and
     image edges.
     """
-    W, H, near = camera.width, camera.height, camera.near
+    W, H, near = camera.intrinsics.width, camera.intrinsics.height, camera.intrinsics.near
     rows = [  # u, v, z, log_scale, logit
         (W / 2, H / 2, -1.0, 0.0, 2.0),  # behind, 1 m wide
         (W / 3, H / 3, -0.05, -2.0, 2.0),  # just behind
@@ -140,7 +142,7 @@ def edge_dynamic(rng: np.random.Generator, camera: Camera, device, time: float =
     Behind the camera, nearer than near, off screen (missing and reaching in), large, and on tile
     borders and image edges.
     """
-    W, H, near = camera.width, camera.height, camera.near
+    W, H, near = camera.intrinsics.width, camera.intrinsics.height, camera.intrinsics.near
     rows = [  # u, v, z, log_scale, logit
         (W / 2, H / 2, -0.5, -0.5, 2.0),
         (W / 2, H / 3, 0.3 * near, -3.0, 2.0),
@@ -209,7 +211,7 @@ def tile_border_scene(device) -> dict:
     s, d = slice(0, None, 2), slice(1, None, 2)
     n, m = len(means[s]), len(means[d])
     static = static_set(device, means[s], log_scales[s], rng.normal(size=(n, 4)), np.full(n, 1.0), colors[s])
-    at_near = static_set(device, [[0.0, 0.0, camera.near]], [[math.log(0.002)] * 3], [[1.0, 0, 0, 0]], [0.5],
+    at_near = static_set(device, [[0.0, 0.0, camera.intrinsics.near]], [[math.log(0.002)] * 3], [[1.0, 0, 0, 0]], [0.5],
                          [[0.9, 0.1, 0.4]])
     # Mean time = slice time: the sliced mean is the 3D mean exactly, whatever the 4D rotation.
     dynamic = dynamic_set(device, np.concatenate([means[d], np.full((m, 1), SCENE_TIME)], 1),
@@ -266,7 +268,7 @@ def clone_scene(scene: dict, requires_grad: bool = False) -> dict:
     """A copy of ``scene`` with fresh leaf tensors (optionally requiring grad)."""
     cam = scene["camera"]
     T = cam.T_cw.detach().clone().requires_grad_(requires_grad)
-    out = dict(scene, camera=Camera(T, cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, cam.near))
+    out = dict(scene, camera=Camera(T, cam.intrinsics))
     for key, cls, fields in (("static", StaticGaussians, STATIC_FIELDS), ("dynamic", DynamicGaussians,
                                                                           DYNAMIC_FIELDS)):
         if scene[key] is not None:

@@ -54,7 +54,8 @@ def draw(scene: dict, renderer=render, background=(0.0, 0.0, 0.0)):
 def loss_weights(camera, device, seed: int = 0, dtype=torch.float32) -> tuple[torch.Tensor, ...]:
     """Fixed random weights for colour [H, W, 3], depth [H, W] and alpha [H, W]."""
     gen = torch.Generator().manual_seed(seed)
-    shapes = ((camera.height, camera.width, 3), (camera.height, camera.width), (camera.height, camera.width))
+    H, W = camera.intrinsics.height, camera.intrinsics.width
+    shapes = ((H, W, 3), (H, W), (H, W))
     return tuple(torch.randn(s, generator=gen, dtype=torch.float64).to(device=device, dtype=dtype) for s in shapes)
 
 
@@ -87,7 +88,7 @@ def test_forward_matches_dense_reference(device, name, background):
     scene = build_scene(name, device)
     out = draw(scene, render, background)
     ref = draw(scene, render_reference, background)
-    H, W = scene["camera"].height, scene["camera"].width
+    H, W = scene["camera"].intrinsics.height, scene["camera"].intrinsics.width
     assert out.color.shape == (H, W, 3) and out.depth.shape == (H, W) and out.alpha.shape == (H, W)
     for key in ("color", "depth", "alpha"):
         got, want = getattr(out, key), getattr(ref, key)
@@ -115,10 +116,11 @@ def test_scenes_exercise_what_they_claim(device):
             parts.append(slice_dynamic(scene["dynamic"], scene["time"]))
         means, covs, opacities = (torch.cat(c) for c in zip(*parts))
         cam = scene["camera"]
+        k = cam.intrinsics
         proj = project_gaussians(means, covs, opacities, cam)
         u, v = proj["means2d"].unbind(-1)
-        off_screen = proj["valid"] & ((u < -0.5) | (u > cam.width - 0.5) | (v < -0.5) | (v > cam.height - 0.5))
-        assert int((proj["depths"] < cam.near).sum()) >= 2, name
+        off_screen = proj["valid"] & ((u < -0.5) | (u > k.width - 0.5) | (v < -0.5) | (v > k.height - 0.5))
+        assert int((proj["depths"] < k.near).sum()) >= 2, name
         assert int((proj["depths"] < 0).sum()) >= 1, name
         assert int(off_screen.sum()) >= 3, name
         assert int((proj["radii"] > 32).sum()) >= 1, name
@@ -136,7 +138,7 @@ def test_empty_scene_is_background_with_exact_gradients(device, empty):
     scene = clone_scene(build_scene("empty" if empty == "none" else "empty_sets", device), requires_grad=True)
     background = torch.tensor([0.3, 0.6, 0.9], device=device, requires_grad=True)
     out = draw(scene, render, background)
-    H, W = scene["camera"].height, scene["camera"].width
+    H, W = scene["camera"].intrinsics.height, scene["camera"].intrinsics.width
     assert torch.equal(out.color, background.detach().expand(H, W, 3))
     assert torch.equal(out.depth, torch.zeros(H, W, device=device))
     assert torch.equal(out.alpha, torch.zeros(H, W, device=device))
@@ -190,12 +192,13 @@ def test_gradients_match_dense_reference_where_alpha_is_clamped(device):
     camera = make_camera(device, 48, 32, T_cw=rigid([0.02, 0.03, -0.01], [0.05, 0.0, 0.1]))
     rng = np.random.default_rng(31)
     z = np.array([2.0, 2.4, 2.8])
+    fx = camera.intrinsics.fx
     static = static_set(device, unproject(camera, [(14.0, 12.0), (30.0, 14.0), (22.0, 24.0)], z),
-                        np.log(12.0 * z / camera.fx)[:, None] + rng.uniform(-0.2, 0.2, (3, 3)), rng.normal(size=(3, 4)),
+                        np.log(12.0 * z / fx)[:, None] + rng.uniform(-0.2, 0.2, (3, 3)), rng.normal(size=(3, 4)),
                         [8.0, 8.0, 8.0], rng.uniform(0.1, 0.9, (3, 3)))
     xyz = unproject(camera, [(38.0, 26.0)], [2.2])
     dynamic = dynamic_set(device, np.concatenate([xyz, [[SCENE_TIME + 0.01]]], 1),
-                          np.concatenate([np.log(12.0 * 2.2 / camera.fx) + rng.uniform(-0.2, 0.2, (1, 3)), [[0.0]]], 1),
+                          np.concatenate([np.log(12.0 * 2.2 / fx) + rng.uniform(-0.2, 0.2, (1, 3)), [[0.0]]], 1),
                           rng.normal(size=(1, 4)), rng.normal(size=(1, 4)), [8.0], [[0.2, 0.7, 0.4]])
     base = dict(camera=camera, static=static, dynamic=dynamic, time=SCENE_TIME)
     weights = loss_weights(camera, device, seed=7)
@@ -253,7 +256,7 @@ def check_smooth(scene: dict) -> None:
     opac = torch.cat([torch.sigmoid(s.opacity_logits.double()), do])
     cam64 = dataclasses.replace(cam, T_cw=cam.T_cw.detach().double())
     proj = project_gaussians(means, covs, opac, cam64)
-    grid = pixel_grid(cam.height, cam.width, torch.float64, means.device)
+    grid = pixel_grid(cam.intrinsics.height, cam.intrinsics.width, torch.float64, means.device)
     delta = proj["means2d"][:, None, None, :] - grid[None]
     a, b, c = (proj["conics"][:, k, None, None] for k in range(3))
     power = -0.5 * (a * delta[..., 0] ** 2 + c * delta[..., 1] ** 2) - b * delta[..., 0] * delta[..., 1]
@@ -264,7 +267,7 @@ def check_smooth(scene: dict) -> None:
     depths = torch.sort(proj["depths"]).values
     assert float((depths[1:] - depths[:-1]).min()) >= 0.1
     u, v = proj["means2d"].unbind(-1)
-    assert bool(((u > 0) & (u < cam.width - 1) & (v > 0) & (v < cam.height - 1)).all())
+    assert bool(((u > 0) & (u < cam.intrinsics.width - 1) & (v > 0) & (v < cam.intrinsics.height - 1)).all())
 
 
 # Central differences with eps = 1e-3 on parameters of unit scale (logits, log-scales, quaternion
@@ -368,14 +371,15 @@ def grid_scene(device) -> tuple[StaticGaussians, DynamicGaussians]:
     grid = np.stack([u.ravel(), v.ravel()], 1)
     dyn_cells = [1, 6, 11, 12]
     z = rng.uniform(2.0, 3.0, 12)
+    fx = camera.intrinsics.fx
     static = static_set(device, unproject(camera, np.delete(grid, dyn_cells, 0), z),
-                        np.log(1.8 * z / camera.fx)[:, None] + rng.uniform(-0.2, 0.2, (12, 3)),
+                        np.log(1.8 * z / fx)[:, None] + rng.uniform(-0.2, 0.2, (12, 3)),
                         rng.normal(size=(12, 4)), rng.uniform(0.0, 2.0, 12), rng.uniform(0.1, 0.9, (12, 3)))
     zd = rng.uniform(2.0, 3.0, 4)
     dynamic = dynamic_set(device,
                           np.concatenate([unproject(camera, grid[dyn_cells], zd),
                                           SCENE_TIME + rng.uniform(-0.1, 0.1, (4, 1))], 1),
-                          np.concatenate([np.log(1.8 * zd / camera.fx)[:, None] + rng.uniform(-0.2, 0.2, (4, 3)),
+                          np.concatenate([np.log(1.8 * zd / fx)[:, None] + rng.uniform(-0.2, 0.2, (4, 3)),
                                           np.full((4, 1), -1.0)], 1),
                           rng.normal(size=(4, 4)), rng.normal(size=(4, 4)), rng.uniform(0.5, 2.0, 4),
                           rng.uniform(0.1, 0.9, (4, 3)))
@@ -495,7 +499,7 @@ def test_adam_recovers_known_pose(device):
 def culled_static(camera, device) -> StaticGaussians:
     """Static Gaussians that must not be drawn: behind the camera (one 1 m wide), between the camera
     and the near plane, at the camera centre, and one with opacity below 1/255."""
-    W, H, near = camera.width, camera.height, camera.near
+    W, H, near = camera.intrinsics.width, camera.intrinsics.height, camera.intrinsics.near
     uv = [(W / 2, H / 2), (W / 3, H / 2), (W / 2, H / 2), (W / 2, H / 2), (10.0, 10.0), (W / 2, H / 2)]
     z = [-1.0, -0.02, 0.0, 0.5 * near, 0.99 * near, 2.5]
     return static_set(device, unproject(camera, uv, z), [[0.0] * 3, [-2.0] * 3, [-2.0] * 3, [-3.0] * 3, [-4.0] * 3,
@@ -506,7 +510,7 @@ def culled_static(camera, device) -> StaticGaussians:
 def culled_dynamic(camera, device) -> DynamicGaussians:
     """Dynamic Gaussians that must not be drawn: behind the camera, nearer than near, and one whose
     time is so far from the slice that its opacity is below 1/255."""
-    W, H, near = camera.width, camera.height, camera.near
+    W, H, near = camera.intrinsics.width, camera.intrinsics.height, camera.intrinsics.near
     xyz = unproject(camera, [(W / 2, H / 2), (W / 4, H / 4), (W / 2, H / 3)], [-0.6, 0.4 * near, 2.5])
     means = np.concatenate([xyz, [[SCENE_TIME], [SCENE_TIME + 0.05], [SCENE_TIME + 3.0]]], 1)
     return dynamic_set(device, means, [[-0.5, -0.5, -0.5, -1.0], [-3.0, -3.0, -3.0, -1.0], [-1.5, -1.5, -1.5, -1.0]],
@@ -552,7 +556,7 @@ def test_extreme_parameters_give_finite_outputs_and_gradients(device):
     dynamic Gaussians with a tiny time scale and far from the slice time.
     """
     camera = make_camera(device, 40, 30, T_cw=rigid([0.02, -0.03, 0.01], [0.0, 0.05, 0.0]))
-    near = camera.near
+    near = camera.intrinsics.near
     uv = [(20, 15), (5, 5), (30, 20), (12, 25), (20, 15), (20, 15), (25, 10), (8, 12)]
     z = [2.0, 2.5, 3.0, 2.2, near * 1.0001, 1000.0, 2.7, 1.9]
     log_scales = [[-11.5] * 3, [3.0] * 3, [-2.5, -9.0, 1.0], [-2.0] * 3, [-3.0] * 3, [0.0] * 3, [-2.0] * 3,

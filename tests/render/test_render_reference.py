@@ -8,6 +8,7 @@ import torch
 from scipy.spatial.transform import Rotation
 from scipy.stats import norm
 
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.render._torch_impl import (
     project_gaussians,
     render_reference,
@@ -71,7 +72,7 @@ def make_camera(T_cw: np.ndarray | None = None, dtype=F64, width: int = 12, heig
                 cx: float = 5.0, cy: float = 4.0) -> Camera:
     """Pinhole camera (pixels) with world-to-camera pose ``T_cw`` [4, 4] (identity when None) in ``dtype``."""
     T = np.eye(4) if T_cw is None else T_cw
-    return Camera(torch.tensor(T, dtype=dtype), f, f, cx, cy, width, height)
+    return Camera(torch.tensor(T, dtype=dtype), Intrinsics(f, f, cx, cy, width, height))
 
 
 def make_static(means, log_scales, quats, opacities, colors, dtype=F64) -> StaticGaussians:
@@ -356,7 +357,7 @@ def test_gradcheck_all_parameters_and_pose():
     leaves, cam = gradcheck_scene(10)
 
     def render(*x):
-        camera = Camera(x[11], cam["f"], cam["f"], cam["cx"], cam["cy"], 12, 10)
+        camera = Camera(x[11], Intrinsics(cam["f"], cam["f"], cam["cx"], cam["cy"], 12, 10))
         out = render_reference(camera, StaticGaussians(*x[:5]), DynamicGaussians(*x[5:11]), time=0.5,
                                background=(0.3, 0.2, 0.1))
         return out.color, out.depth, out.alpha

@@ -5,7 +5,7 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp
 from d2gslam_warp.separation.carry import carry_mask
 

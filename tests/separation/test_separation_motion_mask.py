@@ -40,7 +40,7 @@ def test_masks_match_ground_truth_with_a_perfect_map(paired, device):
         cfg = SeparationConfig()
         result = motion_mask(obs, previous, T_pc, lambda r=render: r, cfg, GeometricSegmenter(cfg))
         assert result.detected
-        scores.append(mask_scores(result.dynamic.cpu().numpy(), frame.motion_mask_gt))
+        scores.append(mask_scores(result.moving.cpu().numpy(), frame.motion_mask_gt))
     assert len(scores) >= 20
     assert np.mean([s["iou"] for s in scores]) > 0.8
 
@@ -57,7 +57,7 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     half, so the coarse region is the right half. Without a held mask there is no motion; a held
     mask overlapping the box prompts it, and the whole box is masked; one elsewhere prompts
     nothing, and only the coarse half is (coarse regions are always part of the mask)."""
-    from d2gslam_warp.data.frame import Intrinsics
+    from d2gslam_warp.geometry.camera import Intrinsics
 
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
     depth = torch.full((48, 64), 3.0)
@@ -76,14 +76,14 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     held[12:20, 25:35] = True
     result = motion_mask(*args, fresh(held))
     assert not result.detected and result.prompts == 1
-    assert torch.equal(result.dynamic, box)
+    assert torch.equal(result.moving, box)
     assert torch.equal(result.seen, (box.to(torch.uint8) + (box & held).to(torch.uint8)))  # 2 where seen before
     elsewhere = torch.zeros_like(box)
     elsewhere[30:40, 40:50] = True
     result = motion_mask(*args, fresh(elsewhere))
     right_half = box.clone()
     right_half[:, :20] = False
-    assert result.prompts == 0 and torch.equal(result.dynamic, right_half)
+    assert result.prompts == 0 and torch.equal(result.moving, right_half)
 
 
 def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
@@ -91,7 +91,7 @@ def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
     detector is quiet: only carrying keeps it. A held box of age 0, seen in confirm_frames frames,
     is kept, with age 1 and the same count, and one of age hold_frames - 1 too, with age
     hold_frames; one of age hold_frames is dropped, and so is one seen in fewer frames."""
-    from d2gslam_warp.data.frame import Intrinsics
+    from d2gslam_warp.geometry.camera import Intrinsics
 
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
     depth = torch.full((48, 64), 3.0)
@@ -111,7 +111,7 @@ def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
         result = motion_mask(*args, held)
         assert not result.detected
         if kept:
-            assert torch.equal(result.dynamic, box)
+            assert torch.equal(result.moving, box)
             assert torch.equal(result.age, torch.where(box, age + 1, UNMASKED).to(torch.uint8))
             assert torch.equal(result.seen, held.seen)
         else:

@@ -5,8 +5,8 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 

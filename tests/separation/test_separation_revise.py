@@ -5,7 +5,7 @@ import torch
 from conftest import DEVICES
 
 from d2gslam_warp.config import SeparationConfig
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 
@@ -23,7 +23,7 @@ def box_at(frame: int) -> torch.Tensor:
 
 def still_camera_frames(masked: dict[int, torch.Tensor], count: int, device: str) -> list[RecentFrame]:
     """Frames 0..count-1 of a still camera before a wall at 3 m with the box at 1.5 m, each with its
-    mask of record from ``masked`` (frame index -> mask; empty for the others)."""
+    mask from ``masked`` (frame index -> mask; empty for the others)."""
     recent = []
     for i in range(count):
         depth = torch.full((48, 64), 3.0)
@@ -44,8 +44,8 @@ def test_a_mask_found_late_is_carried_back_until_the_mover_is_gone(device):
     assert [frame.obs.index for frame, _ in revised] == [3, 2, 1]
     for frame, added in revised:
         assert torch.equal(added.cpu(), box_at(frame.obs.index))
-        assert torch.equal(frame.dynamic.cpu(), box_at(frame.obs.index))
-    assert not recent[0].dynamic.any()
+        assert torch.equal(frame.moving.cpu(), box_at(frame.obs.index))
+    assert not recent[0].moving.any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -56,7 +56,7 @@ def test_the_walk_passes_frames_that_already_hold_the_mover(device):
     recent = still_camera_frames({4: box_at(4), 5: box_at(5)}, 6, device)
     revised = revise_backwards(recent, box_at(5).to(device), SeparationConfig(dilation=0))
     assert [frame.obs.index for frame, _ in revised] == [3, 2, 1]
-    assert torch.equal(recent[4].dynamic.cpu(), box_at(4))
+    assert torch.equal(recent[4].moving.cpu(), box_at(4))
     recent = still_camera_frames({5: box_at(5)}, 6, device)
     assert revise_backwards(recent, torch.zeros(48, 64, dtype=torch.bool, device=device), SeparationConfig()) == []
-    assert not any(frame.dynamic.any() for frame in recent[:5])
+    assert not any(frame.moving.any() for frame in recent[:5])

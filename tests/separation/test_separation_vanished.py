@@ -4,7 +4,7 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.separation.vanished import on_vanished_surface, vanished_pixels
 
 K = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)

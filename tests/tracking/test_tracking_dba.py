@@ -1,13 +1,12 @@
 """Dense bundle adjustment: Warp Jacobians against finite differences, the normal equations against
 a dense numpy reference, and Levenberg-Marquardt against known poses."""
 
+import d2gslam_warp.kernels.dba as kernels
 import numpy as np
 import pytest
 import torch
 
-import d2gslam_warp.kernels.dba as kernels
-from d2gslam_warp.data.frame import Intrinsics
-from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.tracking.dba import Correspondences, bundle_adjust, chunks, normal_equations, pixel_jacobians
 
 INTR = Intrinsics(fx=60.0, fy=58.0, cx=31.5, cy=23.5, width=64, height=48)

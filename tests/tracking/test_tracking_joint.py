@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import torch
-from dynamic_scene import K, T_CW, observe, patch, wall
+from dynamic_scene import T_CW, K, observe, patch, wall
 
 from d2gslam_warp.config import TrackingConfig
 from d2gslam_warp.gaussians.dynamic import DynamicMap

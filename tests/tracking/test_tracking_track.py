@@ -12,7 +12,8 @@ from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
 from d2gslam_warp.mapping.expansion import add_pixels
-from d2gslam_warp.mapping.optimise import Keyframe, optimise_map
+from d2gslam_warp.mapping.keyframes import Keyframe
+from d2gslam_warp.mapping.optimise import optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.tracking.track import track
 
@@ -28,7 +29,7 @@ def fitted(request, static_synthetic):
     generator = torch.Generator().manual_seed(0)
     T_cw = torch.eye(4, device=device)
     add_pixels(static, obs, T_cw, obs.depth > 0, 1, config.mapping.initial_opacity, generator)
-    optimise_map(static, [Keyframe(obs, T_cw)], config.mapping, generator)
+    optimise_map(static, [Keyframe(obs.index, obs, T_cw)], config.mapping, generator)
     return static, obs, T_cw, config
 
 

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import torch
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.tum import intrinsics_json
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.dynamic_npz import write_dynamic_npz
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_tum_trajectory

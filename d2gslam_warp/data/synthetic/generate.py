@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.synthetic.raycast import FACE_COUNT, cast_primitives, cast_room, pixel_directions, world_rays
 from d2gslam_warp.data.synthetic.scene import Scene, shade, synthetic_scene
 from d2gslam_warp.data.synthetic.writer import (
@@ -18,6 +17,7 @@ from d2gslam_warp.data.synthetic.writer import (
     quantise_depth,
 )
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.progress import track
 
 START_TIME = 1000.0

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from d2gslam_warp.data.frame import Frame, Intrinsics
+from d2gslam_warp.data.frame import Frame
 from d2gslam_warp.data.synthetic.raycast import cast_primitives, pixel_directions, world_rays
 from d2gslam_warp.data.synthetic.scene import (
     MAX_PLACEMENT_TRIES,
@@ -41,6 +41,7 @@ from d2gslam_warp.data.synthetic.writer import (
 )
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.progress import track
 
 MAX_OBJECTS = 4

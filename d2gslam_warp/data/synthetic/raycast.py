@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from d2gslam_warp.data.frame import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics
 
 MIN_T = 1e-9
 """Hits closer than this ray parameter (metres of depth) are ignored."""

@@ -18,10 +18,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from d2gslam_warp.data.frame import Intrinsics
 from d2gslam_warp.data.synthetic.scene import Mover
 from d2gslam_warp.data.tum import intrinsics_json
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.image import write_image
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
 

@@ -1,4 +1,4 @@
-"""Per-frame dynamic mapping: expansion, retrospective optimisation and pruning of the 4D Gaussians.
+"""The dynamic mapping stage: expansion, retrospective optimisation and pruning of the 4D Gaussians.
 
 A frame whose motion mask holds anything is first rendered from the maps as they are, to measure
 how well they predicted its moving content (:class:`MovingFit`); then it enters the replay buffer,
@@ -18,15 +18,16 @@ frame being tracked, so a poor first-stage pose cannot make a good map look imma
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor
 
 from d2gslam_warp.config import DynamicConfig, MappingConfig, TrackingConfig
-from d2gslam_warp.eval.image import depth_l1
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.losses import depth_l1
 from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
 from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, optimise_dynamic
 from d2gslam_warp.observation import Observation
@@ -74,33 +75,66 @@ class DynamicUpdate:
     prediction: MovingFit
 
 
-class DynamicMapping:
-    """The dynamic map and its replay buffer over one run."""
+class DynamicMappingStage:
+    """The dynamic map and its replay buffer over one run (module docstring).
+
+    Args:
+        cfg: the ``dynamic`` settings.
+        mapping: the static ``mapping`` settings (expansion thresholds, SSIM weight).
+        device: the compute device.
+        seed: seed of the random subsets and replayed frames.
+    """
 
     def __init__(self, cfg: DynamicConfig, mapping: MappingConfig, device: torch.device, seed: int):
-        self.cfg = cfg
-        self.mapping = mapping
-        self.map = DynamicMap(device)
-        self.buffer: deque[DynamicFrame] = deque(maxlen=cfg.replay_frames)
-        self.generator = torch.Generator().manual_seed(seed)
-        self.prediction: MovingFit | None = None
+        self._cfg = cfg
+        self._mapping = mapping
+        self._map = DynamicMap(device)
+        self._buffer: deque[DynamicFrame] = deque(maxlen=cfg.replay_frames)
+        self._generator = torch.Generator().manual_seed(seed)
+        self._prediction: MovingFit | None = None
+
+    @property
+    def map(self) -> DynamicMap:
+        """The dynamic map (read it; the stage alone changes it)."""
+        return self._map
 
     def update(self, static: StaticMap, obs: Observation, T_cw: Tensor, moving: Tensor, time: float) -> DynamicUpdate:
         """Map the moving content ``moving`` [H, W] bool of frame ``obs`` at world-to-camera pose
-        ``T_cw`` [4, 4] and ``time`` (seconds since the first frame)."""
+        ``T_cw`` [4, 4] and ``time`` (seconds since the first frame); the static Gaussians on it
+        move from ``static`` into the dynamic map."""
         frame = DynamicFrame(obs, T_cw.detach(), moving, time)
-        self.prediction = moving_fit(static, self.map, frame)
-        expansion = expand_dynamic(static, self.map, obs, frame.T_cw, moving, time, self.cfg, self.mapping,
-                                   self.generator)
-        self.buffer.append(frame)
-        terms = optimise_dynamic(static, self.map, list(self.buffer), self.cfg, self.mapping.ssim_weight,
-                                 self.generator)
-        pruned = self.map.prune(self.cfg.prune_opacity)
+        self._prediction = moving_fit(static, self._map, frame)
+        expansion = expand_dynamic(static, self._map, obs, frame.T_cw, moving, time, self._cfg, self._mapping,
+                                   self._generator)
+        self._buffer.append(frame)
+        terms = optimise_dynamic(static, self._map, list(self._buffer), self._cfg, self._mapping.ssim_weight,
+                                 self._generator)
+        pruned = self._map.prune(self._cfg.prune_opacity)
         loss = float(terms.total().detach()) if terms is not None else float("nan")
-        return DynamicUpdate(expansion.converted, expansion.added, pruned, loss, self.prediction)
+        return DynamicUpdate(expansion.converted, expansion.added, pruned, loss, self._prediction)
 
     def mature(self, tracking: TrackingConfig) -> bool:
         """Whether the second tracking stage may use the map (module docstring)."""
-        return (len(self.map) > 0 and len(self.buffer) >= tracking.joint_min_frames and self.prediction is not None
-                and self.prediction.color_error <= tracking.joint_max_color_error
-                and self.prediction.depth_error <= tracking.joint_max_depth_error)
+        p = self._prediction
+        return (len(self._map) > 0 and len(self._buffer) >= tracking.joint_min_frames and p is not None
+                and p.color_error <= tracking.joint_max_color_error and p.depth_error <= tracking.joint_max_depth_error)
+
+    def follow(self, motion: Tensor, keyframe_of: dict[int, int]) -> None:
+        """Move the replay buffer's frames with their keyframes' world-frame motion ``motion``
+        [K, 4, 4] (bundle adjustment); ``keyframe_of`` maps a frame index to its keyframe. The
+        dynamic Gaussians stay: the replay buffer refits them."""
+        inverse = se3_inverse(motion)
+        for frame in self._buffer:
+            frame.T_cw = frame.T_cw @ inverse[keyframe_of[frame.obs.index]]
+
+    def state_dict(self) -> dict:
+        return {"map": self._map.state_dict(), "buffer": [frame.state_dict() for frame in self._buffer],
+                "generator": self._generator.get_state(),
+                "prediction": None if self._prediction is None else asdict(self._prediction)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._map.load_state_dict(state["map"])
+        self._buffer.clear()
+        self._buffer.extend(DynamicFrame.from_state(frame) for frame in state["buffer"])
+        self._generator.set_state(state["generator"])
+        self._prediction = None if state["prediction"] is None else MovingFit(**state["prediction"])

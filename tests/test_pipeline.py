@@ -1,4 +1,4 @@
-"""The whole static pipeline with its default settings on a 64x48 synthetic sequence."""
+"""The whole pipeline with its default settings on a 64x48 synthetic sequence."""
 
 import pytest
 import torch
@@ -7,8 +7,8 @@ from d2gslam_warp.config import load_config
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.pipeline import Pipeline
 from d2gslam_warp.run import run
-from d2gslam_warp.slam import StaticSlam
 
 PIXEL_AT_2M = 2.0 / 51.2
 """Width, metres, of one pixel of the 64x48 synthetic camera (f = 51.2 px) at the scene's typical 2 m."""
@@ -80,14 +80,13 @@ def test_keyframes_beyond_the_mapping_window_keep_only_index_and_pose(static_syn
     config = load_config(None, ["tracking.iterations=3", "mapping.iterations=3", "mapping.keyframe_every=1",
                                 "mapping.window=1", "separation.hold_frames=0"])
     sequence = open_tum_sequence(static_synthetic, max_frames=6)
-    slam = StaticSlam(config, "cpu")
-    reports = [slam.process(Observation.from_frame(f, sequence.intrinsics, "cpu")) for f in sequence]
-    assert [kf.index for kf in slam.keyframes] == [i for i, r in enumerate(reports) if r.keyframe] == list(range(6))
-    assert [kf.index for kf in slam.keyframes if kf.obs is not None] == [4, 5]
-    for kf, r in zip(slam.keyframes, reports):
+    pipeline = Pipeline(config, "cpu")
+    reports = [pipeline.process(Observation.from_frame(f, sequence.intrinsics, "cpu")) for f in sequence]
+    keyframes = pipeline.view().keyframes()
+    assert [kf.index for kf in keyframes] == [i for i, r in enumerate(reports) if r.stats.keyframe] == list(range(6))
+    assert [kf.index for kf in keyframes if kf.obs is not None] == [4, 5]
+    for kf, r in zip(keyframes, reports):
         assert kf.T_cw.shape == (4, 4) and torch.allclose(se3_inverse(kf.T_cw), r.T_wc, atol=1e-5)
-        if kf.obs is None:
-            assert kf.static_pixels is None
 
 
 def test_metrics_hold_a_memory_timeline_over_the_run(static_synthetic, tmp_path):
