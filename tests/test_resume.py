@@ -10,10 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from test_cli import assert_one_line_error, d2gslam
 
-from d2gslam_warp.io.checkpoint import CHECKPOINT
+from d2gslam_warp.io.checkpoint import CHECKPOINT, FORMAT_VERSION
 from d2gslam_warp.io.trajectory import read_tum_trajectory
+from d2gslam_warp.pipeline import STAGE_NAMES
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 REPO_CONFIG = "configs/synthetic.yaml"
@@ -72,6 +74,9 @@ def test_a_corrupt_frame_then_a_kill_then_resume_give_the_uninterrupted_run(move
     second.send_signal(signal.SIGKILL)
     second.wait()
     assert not (out / "metrics.json").exists()
+    payload = torch.load(checkpoint, weights_only=True)  # plain data: no object is unpickled
+    assert payload["format_version"] == FORMAT_VERSION
+    assert sorted(payload["state"]["pipeline"]) == sorted(STAGE_NAMES)
 
     resumed = subprocess.run(command(data, out, "--resume"), capture_output=True, text=True, cwd=REPO_ROOT)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
@@ -95,10 +100,6 @@ def test_resume_needs_a_checkpoint_and_the_same_config(mover_synthetic, tmp_path
 def test_a_checkpoint_of_another_format_version_is_one_line_exit_2(mover_synthetic, tmp_path):
     """A checkpoint written by an incompatible version: one line naming the file and both
     versions, exit status 2, nothing written."""
-    import torch
-
-    from d2gslam_warp.io.checkpoint import FORMAT_VERSION
-
     out = tmp_path / "out"
     (out / CHECKPOINT).parent.mkdir(parents=True)
     torch.save({"format_version": FORMAT_VERSION + 1, "state": {}}, out / CHECKPOINT)
