@@ -1,6 +1,7 @@
 """Benchmark of the motion separation (paper Sec. 3.B): time per stage and mask quality per frame.
 
-Scene: the synthetic dynamic sequence (seed 1) and its twin without movers. The static map is
+Scene: the synthetic dynamic sequence (seed 1; ``--case`` picks one of the harder scenes of
+``data/synthetic/cases.py``) and its twin without movers (static objects kept). The static map is
 seeded from four frames of the twin (the first, the last and two between; one Gaussian per 4
 pixels at 640x480, scaled with the image area) at their true poses, so the benchmark times real
 renders of a real map without running SLAM. Every frame from the third on is separated against
@@ -12,7 +13,8 @@ one, filtering), ``refiner`` (segmenter + union + dilation), ``carry`` (the held
 the frame). The first three frames are warm-up (kernel loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and
-writes JSON with every frame's times and IoU/precision/recall against the generator's masks.
+writes JSON with every frame's times, IoU/precision/recall against the generator's masks (means over
+the frames with a mover) and the share of the image masked (mean over all timed frames).
 
 Usage: ``python apps/bench_separation.py --device cuda:0 --size 640x480 --out bench_separation.json
 [--segmenter yolox_selfie --models ../shared/models]``
@@ -31,6 +33,7 @@ import torch
 from d2gslam_warp.cli import parse_size, report
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.data.synthetic import generate_synthetic
+from d2gslam_warp.data.synthetic.cases import CASES
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores
@@ -78,9 +81,10 @@ def bench(args) -> dict:
     if args.frames < MIN_FRAMES:
         raise InputError(f"--frames: at least {MIN_FRAMES} (the first {WARMUP} are warm-up), got {args.frames}")
     work = Path(tempfile.mkdtemp(prefix="bench_separation_"))
-    movers_dir = generate_synthetic(work / "movers", width, height, args.frames, seed=1, progress=False)
+    movers_dir = generate_synthetic(work / "movers", width, height, args.frames, seed=1, progress=False,
+                                    case=args.case)
     static_dir = generate_synthetic(work / "static", width, height, args.frames, seed=1, progress=False,
-                                    movers=False)
+                                    movers=False, case=args.case)
     movers, static_seq = open_tum_sequence(movers_dir), open_tum_sequence(static_dir)
     k = movers.intrinsics
     gt = movers.gt_poses()
@@ -105,7 +109,8 @@ def bench(args) -> dict:
         mask = motion_mask(obs, previous, T_pc, render_static, cfg, segmenter, held, clock)
         hold.remember(mask)
         record = {"frame": i, "detected": mask.detected, "generated": mask.detected or held is not None,
-                  "ms": clock.ms, "total_ms": sum(clock.ms.values())}
+                  "ms": clock.ms, "total_ms": sum(clock.ms.values()),
+                  "masked_share": float(mask.moving.float().mean())}
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
             record.update(mask_scores(mask.moving.cpu().numpy(), frame.motion_mask_gt))
         if i - 2 >= WARMUP:
@@ -121,7 +126,7 @@ def bench(args) -> dict:
     return {
         "device": args.device, "gpu": torch.cuda.get_device_name(args.device) if args.device.startswith("cuda")
         else platform.processor() or platform.machine(),
-        "size": [width, height], "segmenter": args.segmenter, "frames_timed": len(frames),
+        "size": [width, height], "case": args.case, "segmenter": args.segmenter, "frames_timed": len(frames),
         "frames_masked": len(masked), "map_gaussians": len(static),
         "stages_ms": {s: summary([f["ms"][s] for f in masked if s in f["ms"]]) for s in STAGES},
         "total_ms_masked": summary([f["total_ms"] for f in masked]),
@@ -129,12 +134,14 @@ def bench(args) -> dict:
         "mask_iou": statistics.fmean(f["iou"] for f in scored) if scored else None,
         "mask_precision": statistics.fmean(f["precision"] for f in scored) if scored else None,
         "mask_recall": statistics.fmean(f["recall"] for f in scored) if scored else None,
+        "masked_share": statistics.fmean(f["masked_share"] for f in frames),
         "frames_scored": len(scored), "target_ms": TARGET_MS, "frames": frames,
     }
 
 
 def print_table(result: dict) -> None:
-    print(f"motion separation, {result['size'][0]}x{result['size'][1]}, {result['segmenter']}, {result['gpu']} "
+    print(f"motion separation, {result['case']} scene, {result['size'][0]}x{result['size'][1]}, {result['segmenter']}, "
+          f"{result['gpu']} "
           f"({result['device']}), {result['frames_masked']} of {result['frames_timed']} frames masked, "
           f"map {result['map_gaussians']} Gaussians")
     print(f"{'stage':<14}{'median ms':>11}{'mean ms':>10}")
@@ -151,6 +158,7 @@ def print_table(result: dict) -> None:
     if result["mask_iou"] is not None:
         print(f"mask over {result['frames_scored']} frames with a mover: IoU {result['mask_iou']:.3f}, precision "
               f"{result['mask_precision']:.3f}, recall {result['mask_recall']:.3f}")
+    print(f"masked share of the image over all timed frames: {100 * result['masked_share']:.2f} %")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--frames", type=int, default=60, help="sequence length (the motion spans it whole)")
+    parser.add_argument("--case", default="default", choices=list(CASES), help="the synthetic scene")
     parser.add_argument("--segmenter", default="geometric", choices=["geometric", "yolox_selfie"])
     parser.add_argument("--models", help="folder with yolox_nano.onnx and selfie_segmentation.onnx")
     parser.add_argument("--out", default="bench_separation.json")

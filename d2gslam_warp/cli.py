@@ -56,7 +56,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         frames = 60 if args.frames is None else args.frames
         out = generate_synthetic(args.out, width=width, height=height, frames=frames, seed=args.seed,
                                  depth_noise=args.depth_noise, hole_fraction=args.holes,
-                                 progress=not args.quiet, movers=not args.no_movers)
+                                 progress=not args.quiet, movers=not args.no_movers, case=args.case)
     else:
         if args.src is None:
             raise InputError("generate insert: --src TUM_DIR is required")
@@ -181,6 +181,9 @@ def build_parser() -> Parser:
                      help="synthetic: depth noise std at 1 m, metres (grows with depth squared)")
     gen.add_argument("--holes", type=float, default=0.0, help="synthetic: fraction of invalid depth pixels")
     gen.add_argument("--no-movers", action="store_true", help="synthetic: the same room and camera, no movers")
+    gen.add_argument("--case", default="default",
+                     help="synthetic: the scene: default, contact (movers touching the floor, a table, a wall), "
+                          "occlusion (a static pillar), clutter (static boxes, no movers)")
     gen.add_argument("--quiet", action="store_true", help="no progress lines")
     gen.set_defaults(func=cmd_generate)
 

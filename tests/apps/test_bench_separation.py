@@ -29,3 +29,14 @@ def test_a_short_run_times_every_stage_and_scores_the_masks(bench, tmp_path):
     assert 0.0 <= result["mask_iou"] <= 1.0
     for stage in ("r_g", "detector_ccl", "r_p", "prompts", "refiner"):
         assert result["stages_ms"][stage]["median"] >= 0.0
+
+
+def test_a_harder_case_without_movers_reports_the_masked_share(bench, tmp_path):
+    out = tmp_path / "c.json"
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "12", "--case", "clutter", "--out",
+                       str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["case"] == "clutter" and result["frames_scored"] == 0 and result["mask_iou"] is None
+    shares = [f["masked_share"] for f in result["frames"]]
+    assert all(0.0 <= s <= 1.0 for s in shares)
+    assert result["masked_share"] == pytest.approx(sum(shares) / len(shares))

@@ -7,7 +7,9 @@ Two generators write the same folder layout, so the TUM reader serves them like 
   translates and tumbles throughout), ``sleeper`` (a sphere at rest for the first third, then
   rolling) and ``entrant`` (a box that starts outside the view and slides in). The camera is
   ``fx = fy = 0.8 * width``, ``cx = (width - 1) / 2``, ``cy = (height - 1) / 2``, no distortion,
-  any size from 64x48 to 640x480. Depth is exact for each pixel-centre ray (before the 16-bit
+  any size from 64x48 to 640x480. ``case`` swaps the movers for harder scenes of the same room
+  and camera (``cases.py``: movers in contact with static surfaces, occlusion by a static pillar,
+  static clutter without movers). Depth is exact for each pixel-centre ray (before the 16-bit
   quantisation of 0.2 mm and the optional Kinect-like noise and holes); colour is one sample of
   an analytically band-limited albedo texture at the same hit point (no supersampling).
 * :func:`generate_insert` ray-casts moving spheres and boxes into a real static TUM clip at its
@@ -28,13 +30,13 @@ Output folder (written to a temporary sibling and renamed when complete):
   (camera-to-world) at every frame timestamp.
 * ``intrinsics.json``: ``fx fy cx cy width height distortion``.
 * ``generator.json``: the generation parameters (mode, seed, size, frames, noise options, ...).
-* ``mesh.ply`` (synthetic only): the static room as a triangle mesh (ASCII PLY, world frame of
+* ``mesh.ply`` (synthetic only): the static room and static boxes as a triangle mesh (ASCII PLY, world frame of
   ``groundtruth.txt``, metres), the reference of ``d2gslam mesh --gt``.
 * ``objects.json``: ``frames`` (N), ``timestamps`` ([N] seconds), ``room`` (``{"min": [3],
   "max": [3]}`` world corners of the room box in metres, or null for insert) and ``objects``, a
   list with, per mover: ``id`` (1-based), ``name``, ``shape`` (``"sphere"`` or ``"box"``),
   ``radius`` (sphere, metres) or ``half_extents`` (box, [3] metres, along the object axes),
-  ``motion`` (``"moving"``, ``"static_then_moving"`` or ``"entering"``), ``moving`` ([N] bool)
+  ``motion`` (``"moving"``, ``"static_then_moving"``, ``"entering"`` or ``"static"``), ``moving`` ([N] bool)
   and ``T_wo`` ([N][4][4] object-to-world pose per frame; the shape is centred on the object
   origin).
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from d2gslam_warp.data.synthetic.cases import CASES, case_scene
 from d2gslam_warp.data.synthetic.raycast import FACE_COUNT, cast_primitives, cast_room, pixel_directions, world_rays
 from d2gslam_warp.data.synthetic.scene import Scene, shade, synthetic_scene
 from d2gslam_warp.data.synthetic.writer import (
@@ -86,8 +87,10 @@ def degrade_depth(depth: np.ndarray, rng: np.random.Generator, depth_noise: floa
 
 
 def check_options(width: int, height: int, frames: int, seed: int, depth_noise: float,
-                  hole_fraction: float) -> None:
+                  hole_fraction: float, case: str = "default") -> None:
     """Raise InputError naming the command-line option of the first bad argument."""
+    if case not in CASES:
+        raise InputError(f"--case: {case!r} is not one of {', '.join(CASES)}")
     if not (MIN_SIZE[0] <= width <= MAX_SIZE[0] and MIN_SIZE[1] <= height <= MAX_SIZE[1]):
         raise InputError(f"--size: {width}x{height} is outside {MIN_SIZE[0]}x{MIN_SIZE[1]} .. "
                          f"{MAX_SIZE[0]}x{MAX_SIZE[1]}")
@@ -103,7 +106,7 @@ def check_options(width: int, height: int, frames: int, seed: int, depth_noise: 
 
 def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int = 240, frames: int = 60,
                        seed: int = 0, depth_noise: float = 0.0, hole_fraction: float = 0.0,
-                       progress: bool = True, movers: bool = True) -> Path:
+                       progress: bool = True, movers: bool = True, case: str = "default") -> Path:
     """Render the synthetic dynamic sequence into ``out_dir`` (layout in the package docstring).
 
     Args:
@@ -115,7 +118,9 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
         hole_fraction: fraction of pixels whose depth is set invalid at random; 0 = none.
         progress: report progress on stderr.
         movers: False renders the same room and camera path without the moving objects (a static
-            scene; ``objects.json`` then lists none and every mask is empty).
+            scene; ``objects.json`` then lists only the static ones and every mask is empty).
+        case: the scene: ``"default"`` (``scene.synthetic_scene``) or one of the harder ones of
+            ``cases.py`` (``contact``, ``occlusion``, ``clutter``).
 
     Returns:
         The output folder.
@@ -123,10 +128,10 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
     Raises:
         InputError: a bad option, or ``out_dir`` is not empty.
     """
-    check_options(width, height, frames, seed, depth_noise, hole_fraction)
-    scene = synthetic_scene(seed, frames)
+    check_options(width, height, frames, seed, depth_noise, hole_fraction, case)
+    scene = synthetic_scene(seed, frames) if case == "default" else case_scene(case, seed, frames)
     if not movers:
-        scene = dataclasses.replace(scene, movers=())
+        scene = dataclasses.replace(scene, movers=tuple(m for m in scene.movers if m.motion == "static"))
     intrinsics = synthetic_intrinsics(width, height)
     directions_c = pixel_directions(intrinsics)
     noise_rng = np.random.default_rng([seed, 1])
@@ -140,9 +145,9 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
             mask = np.isin(surface, moving_ids)
             depth = degrade_depth(depth, noise_rng, depth_noise, hole_fraction)
             writer.add(float(timestamps[k]), rgb, quantise_depth(depth), mask)
-        generator = {"mode": "synthetic", "seed": seed, "width": width, "height": height, "frames": frames,
-                     "depth_noise": depth_noise, "hole_fraction": hole_fraction, "movers": movers, "rate_hz": RATE_HZ,
-                     "start_time": START_TIME, "depth_scale": DEPTH_SCALE,
+        generator = {"mode": "synthetic", "case": case, "seed": seed, "width": width, "height": height,
+                     "frames": frames, "depth_noise": depth_noise, "hole_fraction": hole_fraction, "movers": movers,
+                     "rate_hz": RATE_HZ, "start_time": START_TIME, "depth_scale": DEPTH_SCALE,
                      "camera": "fx = fy = 0.8 * width, cx = (width - 1) / 2, cy = (height - 1) / 2"}
         writer.finish(scene.T_wc, intrinsics, objects_document(scene.movers, timestamps,
                                                                (scene.room_min, scene.room_max)), generator)

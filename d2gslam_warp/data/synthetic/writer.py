@@ -104,16 +104,31 @@ BOX_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0,
 (x, y) = (lo, lo), (hi, lo), (hi, hi), (lo, hi) at z = lo (0-3), then the same at z = hi (4-7)."""
 
 
-def box_mesh_ply(lo: np.ndarray, hi: np.ndarray) -> str:
-    """ASCII PLY text of the box ``[lo, hi]`` (metres): 8 vertices, the 12 triangles of BOX_FACES."""
-    vertices = []
-    for z in (lo[2], hi[2]):
-        vertices += [(lo[0], lo[1], z), (hi[0], lo[1], z), (hi[0], hi[1], z), (lo[0], hi[1], z)]
-    header = ["ply", "format ascii 1.0", "comment the static room of the synthetic scene, world frame, metres",
+def boxes_mesh_ply(boxes: list[tuple[np.ndarray, np.ndarray]]) -> str:
+    """ASCII PLY text of axis-aligned boxes ``[lo, hi]`` (metres): 8 vertices and the 12 triangles
+    of BOX_FACES each."""
+    vertices, faces = [], []
+    for lo, hi in boxes:
+        faces += [(a + len(vertices), b + len(vertices), c + len(vertices)) for a, b, c in BOX_FACES]
+        for z in (lo[2], hi[2]):
+            vertices += [(lo[0], lo[1], z), (hi[0], lo[1], z), (hi[0], hi[1], z), (lo[0], hi[1], z)]
+    header = ["ply", "format ascii 1.0", "comment the static scene of the synthetic sequence, world frame, metres",
               f"element vertex {len(vertices)}", "property float x", "property float y", "property float z",
-              f"element face {len(BOX_FACES)}", "property list uchar int vertex_indices", "end_header"]
-    body = [f"{x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices] + [f"3 {a} {b} {c}" for a, b, c in BOX_FACES]
+              f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
+    body = [f"{x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices] + [f"3 {a} {b} {c}" for a, b, c in faces]
     return "\n".join(header + body) + "\n"
+
+
+def static_boxes(objects: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(lo, hi)`` world corners, metres, of the room and of every static (axis-aligned) box of an
+    objects.json document."""
+    room = objects["room"]
+    boxes = [(np.asarray(room["min"]), np.asarray(room["max"]))]
+    for o in objects["objects"]:
+        if o["motion"] == "static":
+            centre, half = np.asarray(o["T_wo"][0])[:3, 3], np.asarray(o["half_extents"])
+            boxes.append((centre - half, centre + half))
+    return boxes
 
 
 class TumFolderWriter:
@@ -145,7 +160,8 @@ class TumFolderWriter:
         self.timestamps.append(timestamp)
 
     def finish(self, T_wc: np.ndarray, intrinsics: Intrinsics, objects: dict, generator: dict) -> None:
-        """Write the lists, ``groundtruth.txt``, the three JSON files and ``mesh.ply`` (the static room).
+        """Write the lists, ``groundtruth.txt``, the three JSON files and ``mesh.ply`` (the room and
+        the static boxes).
 
         Args:
             T_wc: [N, 4, 4] float64 camera-to-world pose of every added frame.
@@ -163,5 +179,4 @@ class TumFolderWriter:
         write_text_atomic(self.root / "generator.json", json.dumps(generator, indent=1) + "\n")
         write_text_atomic(self.root / "objects.json", json.dumps(objects) + "\n")
         if objects.get("room"):
-            room = objects["room"]
-            write_text_atomic(self.root / "mesh.ply", box_mesh_ply(np.asarray(room["min"]), np.asarray(room["max"])))
+            write_text_atomic(self.root / "mesh.ply", boxes_mesh_ply(static_boxes(objects)))
