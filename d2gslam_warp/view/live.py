@@ -15,15 +15,8 @@ import numpy as np
 import viser
 
 from d2gslam_warp.pipeline_view import PipelineView
-from d2gslam_warp.view.content import (
-    dynamic_splats,
-    first_frame_viewpoint,
-    path_segments,
-    pose_wxyz_position,
-    static_splats,
-    tinted,
-    visible,
-)
+from d2gslam_warp.view.content import (dynamic_splats, first_frame_viewpoint, path_segments, pose_wxyz_position,
+                                       static_splats, tinted, visible)
 from d2gslam_warp.view.server import CURRENT_COLOUR, ESTIMATED_COLOUR, set_initial_camera
 
 

@@ -23,18 +23,8 @@ import threading
 import numpy as np
 import viser
 
-from d2gslam_warp.view.content import (
-    RunView,
-    Splats,
-    Viewpoint,
-    dynamic_splats,
-    first_frame_viewpoint,
-    path_segments,
-    pose_wxyz_position,
-    static_splats,
-    tinted,
-    visible,
-)
+from d2gslam_warp.view.content import (RunView, Splats, Viewpoint, dynamic_splats, first_frame_viewpoint, path_segments,
+                                       pose_wxyz_position, static_splats, tinted, visible)
 
 ESTIMATED_COLOUR = (255, 140, 0)
 """Estimated trajectory and frustums (RGB)."""

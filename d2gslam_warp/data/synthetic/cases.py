@@ -18,16 +18,8 @@ centimetres with the seed (stream 0, drawn after the room textures and the camer
 
 import numpy as np
 
-from d2gslam_warp.data.synthetic.scene import (
-    ROOM_MAX,
-    ROOM_MIN,
-    Mover,
-    Scene,
-    camera_path,
-    poses,
-    random_texture,
-    sequence_time,
-)
+from d2gslam_warp.data.synthetic.scene import (ROOM_MAX, ROOM_MIN, Mover, Scene, camera_path, poses, random_texture,
+                                               sequence_time)
 
 CASES = ("default", "contact", "occlusion", "clutter")
 """Scene names of ``d2gslam generate synthetic --case`` (``default``: ``scene.synthetic_scene``)."""
