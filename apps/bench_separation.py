@@ -4,12 +4,14 @@ Scene: the synthetic dynamic sequence (seed 1; ``--case`` picks one of the harde
 ``data/synthetic/cases.py``) and its twin without movers (static objects kept). The static map is
 seeded from four frames of the twin (the first, the last and two between; one Gaussian per 4
 pixels at 640x480, scaled with the image area) at their true poses, so the benchmark times real
-renders of a real map without running SLAM. Every frame from the third on is separated against
-the frame before it at the true relative pose, with the detector's hold and the carried mask as in
-the pipeline. Stages, as ``motion_mask`` charges them: ``r_g`` (geometry residual),
+renders of a real map without running SLAM; with ``--map ghosts`` the movers' first frame is
+mapped whole too, as a run maps frame 0 (movers at rest there are in the map, moving ones leave a
+ghost where they were). Every frame from the third on is separated by the separation stage at the
+true poses (the detector's hold, the carried mask and the reference frame as in the pipeline;
+masks are not revised backwards). Stages, as ``motion_mask`` charges them: ``r_g`` (geometry residual),
 ``detector_ccl`` (its connected components and area test), ``r_p`` (static-map render +
 prediction residual + tau_d), ``prompts`` (coarse components, box detector when the segmenter has
-one, filtering), ``refiner`` (segmenter + union + dilation), ``carry`` (the held mask carried into
+one, filtering), ``refiner`` (surfaces, evidence, segmenter, union, dilation), ``carry`` (the held mask carried into
 the frame). The first three frames are warm-up (kernel loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and
@@ -27,24 +29,23 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from d2gslam_warp.cli import parse_size, report
-from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.config import SeparationConfig, load_config
 from d2gslam_warp.data.synthetic import generate_synthetic
 from d2gslam_warp.data.synthetic.cases import CASES
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores
 from d2gslam_warp.gaussians.static import StaticMap
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.io.image import write_mask_atomic
 from d2gslam_warp.mapping.expansion import add_pixels
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 from d2gslam_warp.resolution import area_at_resolution
-from d2gslam_warp.separation.hold import Hold
-from d2gslam_warp.separation.motion_mask import motion_mask
-from d2gslam_warp.separation.segmenter import make_segmenter
+from d2gslam_warp.separation.stage import SeparationStage
 from d2gslam_warp.timing import Clock
 
 STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner", "carry")
@@ -54,22 +55,29 @@ TARGET_MS = 10.0
 """Issue target: detector + mask generation per 640x480 frame on an H100, default refiner."""
 
 
-def seeded_map(static_seq, device: str) -> StaticMap:
-    """A static map from four frames of the mover-free twin at their true poses."""
+def seeded_map(static_seq, movers, ghosts: bool, device: str) -> StaticMap:
+    """A static map from four frames of the mover-free twin at their true poses and, with
+    ``ghosts``, the movers' first frame whole (as a run maps frame 0, movers included)."""
     k = static_seq.intrinsics
     gt = static_seq.gt_poses()
     static = StaticMap(device)
     generator = torch.Generator().manual_seed(0)
     count = len(static_seq)
-    for i in sorted({0, count // 3, 2 * count // 3, count - 1}):
-        obs = Observation.from_frame(static_seq[i], k, device)
-        T_wc = torch.tensor(gt[i], dtype=torch.float32, device=device)
+    frames = [static_seq[i] for i in sorted({0, count // 3, 2 * count // 3, count - 1})]
+    poses = [gt[i] for i in sorted({0, count // 3, 2 * count // 3, count - 1})]
+    if ghosts:
+        frames, poses = frames + [movers[0]], poses + [gt[0]]
+    for frame, pose in zip(frames, poses):
+        obs = Observation.from_frame(frame, k, device)
+        T_wc = torch.tensor(pose, dtype=torch.float32, device=device)
         add_pixels(static, obs, T_wc, obs.depth > 0, area_at_resolution(4, k.width, k.height), 0.9, generator)
     return static
 
 
 def separation_config(args) -> SeparationConfig:
-    cfg = SeparationConfig(enabled=True, segmenter=args.segmenter)
+    """The ``separation`` section: defaults, ``--set`` overrides, ``--segmenter``, ``--models``."""
+    cfg = load_config(None, [f"separation.{a}" for a in args.set]).separation
+    cfg.enabled, cfg.segmenter = True, args.segmenter
     if args.models:
         cfg.yolox_model = str(Path(args.models) / "yolox_nano.onnx")
         cfg.selfie_model = str(Path(args.models) / "selfie_segmentation.onnx")
@@ -86,36 +94,37 @@ def bench(args) -> dict:
     static_dir = generate_synthetic(work / "static", width, height, args.frames, seed=1, progress=False,
                                     movers=False, case=args.case)
     movers, static_seq = open_tum_sequence(movers_dir), open_tum_sequence(static_dir)
+    if args.masks:
+        Path(args.masks).mkdir(parents=True, exist_ok=True)
     k = movers.intrinsics
     gt = movers.gt_poses()
-    static = seeded_map(static_seq, args.device)
+    static = seeded_map(static_seq, movers, args.map == "ghosts", args.device)
     cfg = separation_config(args)
-    segmenter = make_segmenter(cfg, args.device)
     frames = []
-    hold = Hold(cfg.hold_frames)
-    previous = Observation.from_frame(movers[1], k, args.device)
+    separation = SeparationStage(cfg, torch.device(args.device))
+    T_wc = [torch.tensor(pose, dtype=torch.float32, device=args.device) for pose in gt]
+    separation.start(Observation.from_frame(movers[1], k, args.device), se3_inverse(T_wc[1]))
     for i in range(2, len(movers)):
         frame = movers[i]
         obs = Observation.from_frame(frame, k, args.device)
-        T_cw = torch.tensor(np.linalg.inv(gt[i]), dtype=torch.float32, device=args.device)
-        T_pc = torch.tensor(np.linalg.inv(gt[i - 1]) @ gt[i], dtype=torch.float32, device=args.device)
+        T_cw = se3_inverse(T_wc[i])
 
         def render_static(T_cw=T_cw, obs=obs):
             with torch.no_grad():
                 return render(obs.camera(T_cw), static.gaussians())
 
         clock = Clock(args.device, synchronise=True)
-        held = hold.held()
-        mask = motion_mask(obs, previous, T_pc, render_static, cfg, segmenter, held, clock)
-        hold.remember(mask)
-        record = {"frame": i, "detected": mask.detected, "generated": mask.detected or held is not None,
+        mask = separation.mask(obs, T_cw, T_wc[i - 1], render_static, clock)
+        separation.accept(obs, T_cw, mask, False, clock)
+        if args.masks:
+            write_mask_atomic(Path(args.masks) / f"{frame.timestamp:.6f}.png", mask.moving.cpu().numpy())
+        record = {"frame": i, "detected": mask.detected, "generated": "refiner" in clock.ms,
                   "ms": clock.ms, "total_ms": sum(clock.ms.values()),
                   "masked_share": float(mask.moving.float().mean())}
         if frame.motion_mask_gt is not None and frame.motion_mask_gt.any():
             record.update(mask_scores(mask.moving.cpu().numpy(), frame.motion_mask_gt))
         if i - 2 >= WARMUP:
             frames.append(record)
-        previous = obs
     masked = [f for f in frames if f["generated"]]
     quiet = [f for f in frames if not f["generated"]]
     scored = [f for f in frames if "iou" in f]
@@ -126,7 +135,8 @@ def bench(args) -> dict:
     return {
         "device": args.device, "gpu": torch.cuda.get_device_name(args.device) if args.device.startswith("cuda")
         else platform.processor() or platform.machine(),
-        "size": [width, height], "case": args.case, "segmenter": args.segmenter, "frames_timed": len(frames),
+        "size": [width, height], "case": args.case, "map": args.map, "settings": args.set,
+        "segmenter": args.segmenter, "frames_timed": len(frames),
         "frames_masked": len(masked), "map_gaussians": len(static),
         "stages_ms": {s: summary([f["ms"][s] for f in masked if s in f["ms"]]) for s in STAGES},
         "total_ms_masked": summary([f["total_ms"] for f in masked]),
@@ -140,7 +150,8 @@ def bench(args) -> dict:
 
 
 def print_table(result: dict) -> None:
-    print(f"motion separation, {result['case']} scene, {result['size'][0]}x{result['size'][1]}, {result['segmenter']}, "
+    print(f"motion separation, {result['case']} scene, {result['map']} map, {result['size'][0]}x{result['size'][1]}, "
+          f"{result['segmenter']}, "
           f"{result['gpu']} "
           f"({result['device']}), {result['frames_masked']} of {result['frames_timed']} frames masked, "
           f"map {result['map_gaussians']} Gaussians")
@@ -167,8 +178,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--frames", type=int, default=60, help="sequence length (the motion spans it whole)")
     parser.add_argument("--case", default="default", choices=list(CASES), help="the synthetic scene")
+    parser.add_argument("--map", default="twin", choices=["twin", "ghosts"],
+                        help="twin: the static map of the mover-free twin; ghosts: and the movers' first frame whole, "
+                             "as a run maps frame 0 (movers at rest there stay mapped, moving ones leave ghosts)")
     parser.add_argument("--segmenter", default="geometric", choices=["geometric", "yolox_selfie"])
     parser.add_argument("--models", help="folder with yolox_nano.onnx and selfie_segmentation.onnx")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a separation setting, e.g. --set evidence_share=0.3 (repeatable)")
+    parser.add_argument("--masks", help="also write every frame's mask here (8-bit PNG, 255 = moving)")
     parser.add_argument("--out", default="bench_separation.json")
     args = parser.parse_args(argv)
     return report("bench_separation", lambda: bench(args), print_table, args.out)

@@ -174,15 +174,27 @@ class SeparationConfig:
     coarse_threshold: float = doc("tau_d: R_p (static map's depth minus the frame's) above this marks coarse "
                                   "dynamic regions, metres.", 0.5)
     min_alpha: float = doc("R_p only where the static map renders alpha above this.", 0.5)
-    front_margin: float = doc("Pixels nearer than the static map by more than this, metres (or not covered by "
-                              "it), count as in front of it for the refiner.", 0.05)
+    front_margin: float = doc("Motion evidence: a pixel nearer than the static map's render (where the map covers it) "
+                              "by more than this, metres.", 0.05)
     depth_step: float = doc("The refiner steps between neighbours whose depths differ by at most this "
-                            "share of the nearer one.", 0.05)
+                            "share of the nearer one (within objects and surfaces).", 0.05)
     hold_frames: int = doc("For this many frames after the detector last fired, coarse regions touching the "
                            "previous frame's mask are prompts even when the detector is quiet (a slow mover "
                            "can shift too little between two frames to be detected).", 10)
-    segment_share: float = doc("A prompt takes its whole depth-continuous segment when at least this share of it "
-                               "lies in front of the static map (else only those pixels).", 0.1)
+    evidence_share: float = doc("A surface carries motion evidence when at least this share of its pixels that could "
+                                "show it (covered by the static map, or with evidence) have it: nearer than the map's "
+                                "render by more than front_margin, or than the previous or reference frame saw along "
+                                "the ray by more than geometric_threshold. A prompt grows only over such surfaces and "
+                                "pixels; every segmenter's mask regions must pass the same test.", 0.5)
+    surface_angle: float = doc("Neighbouring pixels lie on one surface only when their normals are within this angle, "
+                               "degrees (an object meets the floor it stands on at a crease).", 30.0)
+    surface_offset: float = doc("Neighbouring pixels lie on one surface only when each is within this share of its "
+                                "depth of the other's tangent plane (a board on a wall is a step in front of it).",
+                                0.01)
+    baseline_frames: int = doc("Motion evidence also comes from a reference frame between this many and twice this "
+                               "many frames back (the first frame, before that; R_g against it in the detector too), "
+                               "so that a slow mover, which shifts too little between two frames, accumulates a "
+                               "visible step; 0: the previous frame only.", 10)
     carry_share: float = doc("While the hold lasts, a depth-continuous segment of which at least this share is "
                              "covered by the previous frame's mask, carried into the frame through the relative "
                              "pose, stays masked (a slow mover the map has absorbed), for at most hold_frames frames "
@@ -427,10 +439,12 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin", "dilation"),
          lambda v: v >= 0, "must be >= 0"),
         ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
-        ("separation", ("hold_frames",), lambda v: v >= 0, "must be >= 0"),
+        ("separation", ("hold_frames", "baseline_frames"), lambda v: v >= 0, "must be >= 0"),
         ("separation", ("confirm_frames",), lambda v: 1 <= v <= 254, "must be in [1, 254]"),
         ("separation", ("box_score",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
-        ("separation", ("segment_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
+        ("separation", ("evidence_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
+        ("separation", ("surface_angle",), lambda v: 0 < v <= 180, "must be in (0, 180]"),
+        ("separation", ("surface_offset",), lambda v: v > 0, "must be positive"),
         ("separation", ("carry_share",), lambda v: v > 0, "must be positive"),
         ("separation", ("depth_step",), lambda v: v > 0, "must be positive"),
         ("dynamic", ("knn_radius", "time_sigma", "max_time_sigma"), lambda v: v > 0, "must be positive"),

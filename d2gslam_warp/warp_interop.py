@@ -27,7 +27,9 @@ def warp_device(tensor: torch.Tensor) -> "wp.Device":
 
 
 def array(tensor: torch.Tensor, dtype=None) -> wp.array:
-    """Zero-copy ``wp.array`` of a torch tensor, for Warp utilities that need one (e.g. sorting)."""
+    """Zero-copy ``wp.array`` of a torch tensor, for Warp utilities that need one (e.g. sorting) and
+    for the array fields of a ``@wp.struct`` argument (initialising Warp on first use)."""
+    wp.init()
     return wp.from_torch(tensor.detach(), dtype=dtype)
 
 

@@ -2,7 +2,10 @@
 
 Optionally two neighbouring foreground pixels are connected only where a depth image is
 continuous between them (relative step at most ``max_step``), which splits touching objects at
-depth edges: the mask refiner grows prompts into objects this way.
+depth edges: the mask refiner grows prompts into objects this way. Optionally, too, they are
+connected only where they lie on one smooth surface: their normals within an angle and each point
+near the other's tangent plane (``plane_continuous``), which splits an object from the floor it
+stands on or the wall it leans on, where depth alone runs on.
 
 Every foreground pixel ``p`` (linear index ``y W + x``) holds a parent index with
 ``parent[p] <= p``; following parents ends at a root. One pass joins every adjacent pair of
@@ -39,11 +42,42 @@ def depth_continuous(depth: wp.array(dtype=wp.float32), max_step: float, p: wp.i
 
 
 @wp.func
-def union(parent: wp.array(dtype=wp.int32), depth: wp.array(dtype=wp.float32), max_step: float,
-          p: wp.int32, q: wp.int32):
-    """Join the trees of pixels ``p`` and ``q`` when their depths are continuous: the larger root
-    points to the smaller one, retried until no other thread got in between."""
-    if not depth_continuous(depth, max_step, p, q):
+def plane_continuous(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3), min_cos: float,
+                     max_offset: float, p: wp.int32, q: wp.int32) -> bool:
+    """Whether pixels ``p`` and ``q`` lie on one smooth surface: both have a normal (non-zero), the
+    normals' cosine is at least ``min_cos`` and each point lies within ``max_offset`` times its
+    depth of the other's tangent plane (always true for ``min_cos < -1``, which switches the test
+    off)."""
+    if min_cos < -1.0:
+        return True
+    n_p = normals[p]
+    n_q = normals[q]
+    if wp.dot(n_p, n_p) == 0.0 or wp.dot(n_q, n_q) == 0.0 or wp.dot(n_p, n_q) < min_cos:
+        return False
+    gap = points[q] - points[p]
+    return (wp.abs(wp.dot(n_p, gap)) <= max_offset * points[q][2]
+            and wp.abs(wp.dot(n_q, gap)) <= max_offset * points[p][2])
+
+
+@wp.struct
+class Continuity:
+    """When two neighbouring foreground pixels join (``depth_continuous``, ``plane_continuous``)."""
+
+    depth: wp.array(dtype=wp.float32)  # [H W] depth, metres, read only when max_step > 0
+    max_step: float  # largest relative depth step; <= 0: no depth test
+    points: wp.array(dtype=wp.vec3)  # [H W] camera-frame points, metres, read only when min_cos >= -1
+    normals: wp.array(dtype=wp.vec3)  # [H W] unit normals, zero where there is none
+    min_cos: float  # smallest cosine between the normals; < -1: no surface test
+    max_offset: float  # largest distance to the other's tangent plane, as a share of depth
+
+
+@wp.func
+def union(parent: wp.array(dtype=wp.int32), joins: Continuity, p: wp.int32, q: wp.int32):
+    """Join the trees of pixels ``p`` and ``q`` when they are continuous (``joins``): the larger
+    root points to the smaller one, retried until no other thread got in between."""
+    if not depth_continuous(joins.depth, joins.max_step, p, q):
+        return
+    if not plane_continuous(joins.points, joins.normals, joins.min_cos, joins.max_offset, p, q):
         return
     a = find_root(parent, p)
     b = find_root(parent, q)
@@ -74,8 +108,7 @@ def init_parents_kernel(
 def union_kernel(
     mask: wp.array2d(dtype=wp.uint8),  # [H, W]
     eight: int,  # 1: 8-connectivity, 0: 4-connectivity
-    depth: wp.array(dtype=wp.float32),  # [H W] depth, metres, read only when max_step > 0
-    max_step: float,  # neighbours join only across a relative depth step up to this; <= 0: always
+    joins: Continuity,  # which neighbours join
     parent: wp.array(dtype=wp.int32),  # [H W] in/out
 ):
     """Join each pixel with its neighbours to the left and above (and, with 8-connectivity, the two
@@ -86,14 +119,14 @@ def union_kernel(
         return
     p = y * w + x
     if x > 0 and mask[y, x - 1] != wp.uint8(0):
-        union(parent, depth, max_step, p, p - 1)
+        union(parent, joins, p, p - 1)
     if y > 0 and mask[y - 1, x] != wp.uint8(0):
-        union(parent, depth, max_step, p, p - w)
+        union(parent, joins, p, p - w)
     if eight != 0 and y > 0:
         if x > 0 and mask[y - 1, x - 1] != wp.uint8(0):
-            union(parent, depth, max_step, p, p - w - 1)
+            union(parent, joins, p, p - w - 1)
         if x + 1 < w and mask[y - 1, x + 1] != wp.uint8(0):
-            union(parent, depth, max_step, p, p - w + 1)
+            union(parent, joins, p, p - w + 1)
 
 
 @wp.kernel(enable_backward=False)

@@ -1,11 +1,14 @@
-"""The pipeline gives what it gave before its redesign into stage objects.
+"""The pipeline gives what it gave when the reference was recorded.
 
-``tests/fixtures/pipeline_reference.json`` holds the outputs of ``d2gslam run`` at commit 06e961a
-(the last commit before the redesign) on three sequences: the 64x48 synthetic mover sequence
-(seed 1, 30 frames), the 64x48 static demo sequence (seed 0, 60 frames, no movers) and the real
-TUM clip at ``--scale 0.1``, each with the step counts of ``OPTIONS``. Every run must give the
-same trajectory (within 1e-6 m and 1e-6 in each quaternion component), bit-identical masks, the
-same map sizes after every frame and the same metrics (timings and memory aside).
+``tests/fixtures/pipeline_reference.json`` holds the outputs of ``d2gslam run`` on three
+sequences: the 64x48 synthetic mover sequence (seed 1, 30 frames), the 64x48 static demo sequence
+(seed 0, 60 frames, no movers) and the real TUM clip at ``--scale 0.1``, each with the step counts
+of ``OPTIONS``. It was recorded at 06e961a (before the pipeline became stage objects, which kept
+it bit for bit) and again when the motion masks became evidence-based, the last change that
+meant to change results (``git log tests/fixtures/pipeline_reference.json`` names the commit).
+Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
+bit-identical masks, the same map sizes after every frame and the same metrics (timings and
+memory aside).
 
 The runs use one CPU thread (``OMP_NUM_THREADS=1``), as the recording did: the order of torch's
 parallel reductions depends on the thread count, and the last bits of a sum would otherwise differ.
@@ -96,7 +99,7 @@ def assert_same_metrics(got, expected, path: str = "metrics") -> None:
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_the_pipeline_reproduces_the_pre_redesign_runs(case, tmp_path):
+def test_the_pipeline_reproduces_the_reference_runs(case, tmp_path):
     if case == "tum_scale_0.1" and not (TUM_CLIP / "rgb.txt").is_file():
         pytest.skip(f"real TUM clip not found at {TUM_CLIP} (../shared/data is absent)")
     expected = json.loads(REFERENCE.read_text())[case]

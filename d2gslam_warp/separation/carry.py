@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.separation.surfaces import back_project
 
 
 @dataclass
@@ -23,11 +24,13 @@ class Lookup:
         v: [H, W] long row in the other image (clamped into it).
         u: [H, W] long column in the other image (clamped into it).
         inside: [H, W] bool pixels with depth that land ahead of that camera and on its image.
+        z: [H, W] float32 each pixel's depth along the other camera's axis, metres.
     """
 
     v: Tensor
     u: Tensor
     inside: Tensor
+    z: Tensor
 
     def values(self, values_prev: Tensor, fill) -> Tensor:
         """[H, W] ``values_prev`` [H, W] (any dtype) at the landing pixels, ``fill`` off them."""
@@ -48,9 +51,7 @@ def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
     """
     k = intrinsics
     height, width = depth.shape
-    v, u = torch.meshgrid(torch.arange(height, device=depth.device, dtype=torch.float32),
-                          torch.arange(width, device=depth.device, dtype=torch.float32), indexing="ij")
-    x_c = torch.stack([(u - k.cx) / k.fx * depth, (v - k.cy) / k.fy * depth, depth], -1)  # [H, W, 3]
+    x_c = back_project(depth, k)
     T = T_pc.detach().to(depth.device, torch.float32)
     x_p = x_c @ T[:3, :3].T + T[:3, 3]
     z = x_p[..., 2]
@@ -59,7 +60,7 @@ def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
     up = torch.round(k.fx * x_p[..., 0] / z_safe + k.cx).long()
     vp = torch.round(k.fy * x_p[..., 1] / z_safe + k.cy).long()
     inside = ahead & (up >= 0) & (up < width) & (vp >= 0) & (vp < height)
-    return Lookup(vp.clamp(0, height - 1), up.clamp(0, width - 1), inside)
+    return Lookup(vp.clamp(0, height - 1), up.clamp(0, width - 1), inside, z)
 
 
 def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Tensor:

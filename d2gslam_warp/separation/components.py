@@ -7,10 +7,11 @@ labels and statistics come back as torch tensors on that device.
 from dataclasses import dataclass
 
 import torch
+import warp as wp
 from torch import Tensor
 
 from d2gslam_warp.kernels import ccl
-from d2gslam_warp.warp_interop import launch
+from d2gslam_warp.warp_interop import array, launch
 
 
 @dataclass
@@ -36,6 +37,42 @@ class Components:
         return int(self.area.shape[0])
 
 
+@dataclass
+class Surfaces:
+    """The smooth-surface test of ``connected_components``: neighbours join only where their
+    normals are within an angle and each point is near the other's tangent plane.
+
+    Attributes:
+        points: [H, W, 3] float32 camera-frame points, metres.
+        normals: [H, W, 3] float32 unit normals, zero where a pixel has none (it joins nothing).
+        min_cos: smallest cosine between neighbouring normals.
+        max_offset: largest distance of a point from its neighbour's tangent plane, as a share of
+            its depth.
+    """
+
+    points: Tensor
+    normals: Tensor
+    min_cos: float
+    max_offset: float
+
+
+def continuity(shape: tuple[int, int], device: torch.device, depth: Tensor | None, max_depth_step: float,
+               surfaces: Surfaces | None) -> tuple[ccl.Continuity, list[Tensor]]:
+    """The kernel's join test, and the tensors its arrays view (to be kept alive over the launch)."""
+    joins = ccl.Continuity()
+    none = torch.zeros((1, 3), dtype=torch.float32, device=device)
+    depth_flat = torch.zeros(1, dtype=torch.float32, device=device) if depth is None else depth.contiguous().reshape(-1)
+    points = none if surfaces is None else surfaces.points.contiguous().reshape(-1, 3)
+    normals = none if surfaces is None else surfaces.normals.contiguous().reshape(-1, 3)
+    joins.depth = array(depth_flat)
+    joins.max_step = 0.0 if depth is None else float(max_depth_step)
+    joins.points = array(points, dtype=wp.vec3)
+    joins.normals = array(normals, dtype=wp.vec3)
+    joins.min_cos = -2.0 if surfaces is None else float(surfaces.min_cos)
+    joins.max_offset = 0.0 if surfaces is None else float(surfaces.max_offset)
+    return joins, [depth_flat, points, normals]
+
+
 def check_mask(mask: Tensor, connectivity: int) -> None:
     if mask.dim() != 2 or mask.dtype not in (torch.bool, torch.uint8):
         raise ValueError(f"mask: expected a [H, W] bool or uint8 tensor, got {tuple(mask.shape)} {mask.dtype}")
@@ -44,7 +81,8 @@ def check_mask(mask: Tensor, connectivity: int) -> None:
 
 
 def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | None = None,
-                         max_depth_step: float = 0.0, measure: bool = True) -> Components:
+                         max_depth_step: float = 0.0, measure: bool = True,
+                         surfaces: Surfaces | None = None) -> Components:
     """Label the connected foreground regions of ``mask``.
 
     Args:
@@ -57,6 +95,7 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
         measure: also compute centroids and boxes. Without them the labelling skips the
             per-pixel atomics on each component's sums, which serialise on a large component
             (a whole-image depth segment) on the GPU; the areas come from a histogram of labels.
+        surfaces: optional smooth-surface test (``Surfaces``), on top of the depth test.
     """
     check_mask(mask, connectivity)
     if depth is not None and (depth.shape != mask.shape or depth.dtype != torch.float32 or not max_depth_step > 0):
@@ -70,13 +109,14 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
     parent = torch.empty(n, **i32)
     is_root = torch.empty(n, **i32)
     labels = torch.empty(n, **i32)
-    if depth is None:
-        depth_flat, step = torch.zeros(1, dtype=torch.float32, device=device), 0.0
-    else:
-        depth_flat, step = depth.contiguous().reshape(-1), float(max_depth_step)
+    if surfaces is not None and (surfaces.points.shape != (height, width, 3) or surfaces.normals.shape !=
+                                 (height, width, 3)):
+        raise ValueError(f"surfaces: expected [H, W, 3] points and normals like the mask, got "
+                         f"{tuple(surfaces.points.shape)} and {tuple(surfaces.normals.shape)}")
+    joins, _views = continuity((height, width), device, depth, max_depth_step, surfaces)
     launch(ccl.init_parents_kernel, (height, width), device, mask=m, parent=parent)
-    launch(ccl.union_kernel, (height, width), device, mask=m, eight=int(connectivity == 8), depth=depth_flat,
-           max_step=step, parent=parent)
+    launch(ccl.union_kernel, (height, width), device, mask=m, eight=int(connectivity == 8), joins=joins,
+           parent=parent)
     launch(ccl.compress_kernel, n, device, parent=parent, is_root=is_root)
     roots_upto = torch.cumsum(is_root, 0, dtype=torch.int32)
     rank = (roots_upto - is_root).contiguous()

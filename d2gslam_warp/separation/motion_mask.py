@@ -1,4 +1,12 @@
-"""One frame's motion mask: detector, coarse regions, prompts, refiner, union (paper Sec. 3.B)."""
+"""One frame's motion mask: detector, coarse regions, prompts, refiner, union (paper Sec. 3.B).
+
+Beyond the paper: the detector and the motion evidence also compare the frame with a reference
+frame further back (``Reference``), and every segmenter's mask regions must carry motion evidence
+of their own (``evidence.py``); coarse regions join the mask only where they touch the
+detector's regions, like the prompts, or are larger than the detector's area threshold (a mover
+the map sees in front of it, moving too slowly for the detector); either kind is also a seed the
+refiner grows from.
+"""
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -14,10 +22,12 @@ from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.prompts import boxes_touching, point_prompts
-from d2gslam_warp.separation.refine import carried_segments, dilate, in_front_of_map
+from d2gslam_warp.separation.evidence import in_front_of_map, motion_evidence, seen_past
+from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
+from d2gslam_warp.separation.refine import carried_segments, dilate
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 from d2gslam_warp.separation.segmenter import Prompts, Segmenter
+from d2gslam_warp.separation.surfaces import surface_segments
 from d2gslam_warp.timing import Clock
 
 UNMASKED = 255
@@ -65,6 +75,19 @@ def no_motion(obs: Observation) -> MotionMask:
 
 
 @dataclass
+class Reference:
+    """An earlier frame the current one is also compared with (``separation.baseline_frames``).
+
+    Attributes:
+        obs: the frame.
+        T_rc: [4, 4] relative pose, current camera -> its camera.
+    """
+
+    obs: Observation
+    T_rc: Tensor
+
+
+@dataclass
 class Carried:
     """What carrying the held mask into a frame gives (``carried_on``).
 
@@ -109,7 +132,7 @@ def carried_on(obs: Observation, held: MotionMask, T_pc: Tensor, cfg: Separation
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
                 cfg: SeparationConfig, segmenter: Segmenter, held: MotionMask | None = None,
-                clock: Clock | None = None) -> MotionMask:
+                clock: Clock | None = None, reference: Reference | None = None) -> MotionMask:
     """The motion mask of ``obs``.
 
     Args:
@@ -129,18 +152,22 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             confirmed in ``separation.confirm_frames`` frames (``separation.carry_share``;
             ``carried_on``).
         clock: charges the parts' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
-            ``prompts`` (coarse components, box detector, filtering), ``refiner`` and ``carry``.
+            ``prompts`` (coarse components, box detector, filtering), ``refiner`` (surfaces,
+            evidence, segmenter, union) and ``carry``.
+        reference: an earlier frame further back, compared like the previous one (None: none).
     """
     stage = (clock or Clock(obs.depth.device, synchronise=False)).stage
     k = obs.intrinsics
     with stage("r_g"):
         r_g = geometric_residual(obs.depth, previous.depth, T_pc, k)
+        r_ref = None if reference is None else geometric_residual(obs.depth, reference.obs.depth, reference.T_rc, k)
     with stage("detector_ccl"):
-        detection = detect_dynamic(r_g, cfg.geometric_threshold, area_at_resolution(cfg.min_area, k.width, k.height))
-        fired = detection.has_dynamic
+        min_area = area_at_resolution(cfg.min_area, k.width, k.height)
+        detections = [detect_dynamic(r, cfg.geometric_threshold, min_area) for r in (r_g, r_ref) if r is not None]
+        fired = any(d.has_dynamic for d in detections)
     if not fired and held is None:
         return no_motion(obs)
-    confirmed = detection.mask() if fired else held.moving
+    confirmed = torch.stack([d.mask() for d in detections]).any(0) if fired else held.moving
     with stage("r_p"):
         static_render = render_static()
         depth_render = static_render.depth.detach()
@@ -148,14 +175,20 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         r_p = prediction_residual(obs.depth, depth_render, alpha, cfg.min_alpha)
         coarse = r_p.valid & (r_p.value > cfg.coarse_threshold)
     with stage("prompts"):
-        points = point_prompts(connected_components(coarse, 8), confirmed)
+        regions = connected_components(coarse, 8)
+        kept = regions_touching(regions, confirmed) | large_regions(regions, min_area)
+        points = point_prompts(regions, confirmed)
         boxes = Boxes.empty(obs.depth.device) if segmenter.detector is None else segmenter.detector.detect(obs.rgb)
         boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
-        candidates = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
     with stage("refiner"):
-        refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, candidates, alpha > cfg.min_alpha))
+        in_front = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
+        earlier = [(previous, T_pc)] + ([] if reference is None else [(reference.obs, reference.T_rc)])
+        passed = [seen_past(obs.depth, frame, T_ec, cfg.geometric_threshold) for frame, T_ec in earlier]
+        evidence = motion_evidence(in_front, alpha > cfg.min_alpha, passed, surface_segments(obs.depth, k, cfg))
+        refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, confirmed | kept, evidence))
+        refined = evidence.test(refined, cfg.evidence_share)
         radius = length_at_resolution(cfg.dilation, k.width, k.height)
-        moving = dilate(coarse | refined, radius)
+        moving = dilate(kept | refined, radius)
         age = torch.where(moving, 0, UNMASKED).to(torch.uint8)
         seen = moving.to(torch.uint8)
     if held is not None:

@@ -24,6 +24,18 @@ def point_prompts(coarse: Components, detector_mask: Tensor) -> Tensor:
     return coarse.centroid[touching_components(coarse, detector_mask)]
 
 
+def regions_touching(components: Components, region: Tensor) -> Tensor:
+    """[H, W] bool the pixels of the components with at least one pixel in ``region`` [H, W] bool."""
+    keep = torch.cat([region.new_zeros(1), touching_components(components, region)])
+    return keep[components.labels.long()]
+
+
+def large_regions(components: Components, min_area: int) -> Tensor:
+    """[H, W] bool the pixels of the components of more than ``min_area`` pixels."""
+    keep = torch.cat([components.area.new_zeros(1, dtype=torch.bool), components.area > min_area])
+    return keep[components.labels.long()]
+
+
 def boxes_touching(boxes: Tensor, detector_mask: Tensor) -> Tensor:
     """[B] bool boxes [B, 4] (x_min, y_min, x_max, y_max, inclusive pixels, clipped to the image)
     that contain at least one pixel of ``detector_mask`` [H, W] bool."""

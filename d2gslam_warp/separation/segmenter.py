@@ -2,8 +2,9 @@
 
 Three modes (``separation.segmenter``):
 
-* ``geometric`` (default, weight-free, category-agnostic): every point prompt grows into its
-  object by depth continuity (``refine.grow_prompts``); no box detector.
+* ``geometric`` (default, weight-free, category-agnostic): every point prompt, and every pixel of
+  the detector's regions, grows into its object over motion evidence (``refine.grow_prompts``); no
+  box detector.
 * ``yolox_selfie`` (offline models): YOLOX-nano boxes of movable COCO classes; a person box is
   segmented by MediaPipe selfie segmentation inside it, any other box grows from its centre with
   the geometric refiner, and so do the point prompts (neither model takes points).
@@ -11,7 +12,9 @@ Three modes (``separation.segmenter``):
   masks from the point and box prompts together.
 
 Box prompts are the detector's boxes that hold a pixel of a confirmed dynamic region (the same
-test as for point prompts); the box detector runs only on frames with moving content.
+test as for point prompts); the box detector runs only on frames with moving content. Whatever
+the segmenter, its mask regions without motion evidence of their own are dropped afterwards
+(``evidence.Evidence.test``, in ``motion_mask``).
 """
 
 from dataclasses import dataclass
@@ -21,6 +24,7 @@ from torch import Tensor
 
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.separation.boxes import Boxes
+from d2gslam_warp.separation.evidence import Evidence
 from d2gslam_warp.separation.mobile_sam import MobileSam
 from d2gslam_warp.separation.refine import grow_prompts
 from d2gslam_warp.separation.selfie import SelfieSegmenter
@@ -40,30 +44,29 @@ class Prompts:
         depth: [H, W] float32 metres, 0 = none.
         points_xy: [P, 2] float point prompts (x, y), pixels.
         boxes: box prompts (may be empty).
-        candidates: [H, W] bool pixels in front of the static map (``refine.in_front_of_map``).
-        covered: [H, W] bool pixels where the static map renders a surface (alpha above
-            ``separation.min_alpha``).
+        seeds: [H, W] bool the detector's regions (or the held mask) the prompts were confirmed by.
+        evidence: the frame's motion evidence (``evidence.py``).
     """
 
     rgb: Tensor
     depth: Tensor
     points_xy: Tensor
     boxes: Boxes
-    candidates: Tensor
-    covered: Tensor
+    seeds: Tensor
+    evidence: Evidence
 
 
 class GeometricSegmenter:
-    """Point prompts grown by depth continuity; no box detector."""
+    """Point prompts and the detector's regions grown over motion evidence; no box detector."""
 
     detector = None
 
     def __init__(self, cfg: SeparationConfig):
         self.depth_step = cfg.depth_step
-        self.segment_share = cfg.segment_share
+        self.evidence_share = cfg.evidence_share
 
     def grow(self, points_xy: Tensor, p: Prompts) -> Tensor:
-        return grow_prompts(points_xy, p.candidates, p.covered, p.depth, self.depth_step, self.segment_share)
+        return grow_prompts(points_xy, p.seeds, p.evidence, p.depth, self.depth_step, self.evidence_share)
 
     def segment(self, p: Prompts) -> Tensor:
         """[H, W] bool object masks of the prompts."""

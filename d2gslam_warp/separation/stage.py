@@ -1,7 +1,10 @@
 """The separation stage: each frame's motion mask, and the revision of the recent frames' masks.
 
-It owns the segmenter, the detector's hold (``hold.py``) and the revision window: the last
-``separation.hold_frames + 1`` frames with their poses and masks (``revise.py``). The mask of a
+It owns the segmenter, the detector's hold (``hold.py``), the revision window: the last
+``separation.hold_frames + 1`` frames with their poses and masks (``revise.py``), and the reference
+frames of the long baseline: one kept every ``separation.baseline_frames`` frames, the older of the
+last two compared with each frame (``motion_mask.Reference``), so a frame is compared with one
+between ``baseline_frames`` and twice that many frames back (the first frame, before that). The mask of a
 frame is computed at the predicted pose and, once tracking has run, again at the tracked pose
 (``separation.recheck``); the second one is the mask the frame keeps (``accept``): it is held for
 the next frame, mapped with and written. A mispredicted pose makes whole surfaces look as if they
@@ -20,7 +23,7 @@ from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.separation.hold import Hold
-from d2gslam_warp.separation.motion_mask import MotionMask, motion_mask, no_motion
+from d2gslam_warp.separation.motion_mask import MotionMask, Reference, motion_mask, no_motion
 from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 from d2gslam_warp.separation.segmenter import make_segmenter
 from d2gslam_warp.timing import Clock
@@ -54,6 +57,7 @@ class SeparationStage:
         self._segmenter = make_segmenter(cfg, device) if cfg.enabled else None
         self._hold = Hold(cfg.hold_frames)
         self._recent: deque[RecentFrame] = deque(maxlen=cfg.hold_frames + 1)
+        self._references: deque[RecentFrame] = deque(maxlen=2)
 
     @property
     def window(self) -> int:
@@ -72,7 +76,21 @@ class SeparationStage:
         """The first frame, at world-to-camera ``T_cw`` [4, 4]: nothing can be seen to move yet."""
         mask = no_motion(obs)
         self._recent.append(RecentFrame(obs, T_cw, mask.moving))
+        self._keep_reference(obs, T_cw, mask)
         return mask
+
+    def _keep_reference(self, obs: Observation, T_cw: Tensor, mask: MotionMask) -> None:
+        baseline = self._cfg.baseline_frames
+        if baseline > 0 and (not self._references or obs.index - self._references[-1].obs.index >= baseline):
+            self._references.append(RecentFrame(obs, T_cw, mask.moving))
+
+    def _reference(self, obs: Observation, T_cw: Tensor) -> Reference | None:
+        """The older of the last two reference frames (the first frame until there are two), once
+        it is older than the previous frame."""
+        if not self._references or obs.index - self._references[0].obs.index < 2:
+            return None
+        frame = self._references[0]
+        return Reference(frame.obs, frame.T_cw @ se3_inverse(T_cw))
 
     def mask(self, obs: Observation, T_cw: Tensor, T_wc_previous: Tensor, render_static: Callable[[], RenderOutput],
              clock: Clock) -> MotionMask:
@@ -88,7 +106,8 @@ class SeparationStage:
             return no_motion(obs)
         T_pc = se3_inverse(T_wc_previous) @ se3_inverse(T_cw)
         previous = self._recent[-1].obs
-        return motion_mask(obs, previous, T_pc, render_static, self._cfg, self._segmenter, self._hold.held(), clock)
+        return motion_mask(obs, previous, T_pc, render_static, self._cfg, self._segmenter, self._hold.held(), clock,
+                           self._reference(obs, T_cw))
 
     def accept(self, obs: Observation, T_cw: Tensor, mask: MotionMask, revise: bool,
                clock: Clock) -> list[RevisedMask]:
@@ -98,6 +117,7 @@ class SeparationStage:
         that revision changed, newest first."""
         self._hold.remember(mask)
         self._recent.append(RecentFrame(obs, T_cw, mask.moving))
+        self._keep_reference(obs, T_cw, mask)
         if not (revise and self._cfg.enabled and mask.masked):
             return []
         with clock.stage("revise"):
@@ -108,13 +128,15 @@ class SeparationStage:
         """Move the recent frames with their keyframes' world-frame motion ``motion`` [K, 4, 4]
         (bundle adjustment); ``keyframe_of`` maps a frame index to its keyframe."""
         inverse = se3_inverse(motion)
-        for frame in self._recent:
+        for frame in (*self._recent, *self._references):
             frame.T_cw = frame.T_cw @ inverse[keyframe_of[frame.obs.index]]
 
     def state_dict(self) -> dict:
-        return {"hold": self._hold.state_dict(), "recent": [frame.state_dict() for frame in self._recent]}
+        return {"hold": self._hold.state_dict(), "recent": [frame.state_dict() for frame in self._recent],
+                "references": [frame.state_dict() for frame in self._references]}
 
     def load_state_dict(self, state: dict) -> None:
         self._hold.load_state_dict(state["hold"])
-        self._recent.clear()
-        self._recent.extend(RecentFrame.from_state(frame) for frame in state["recent"])
+        for frames, key in ((self._recent, "recent"), (self._references, "references")):
+            frames.clear()
+            frames.extend(RecentFrame.from_state(frame) for frame in state[key])

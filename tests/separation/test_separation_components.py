@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.separation.components import connected_components
+from d2gslam_warp.separation.components import Surfaces, connected_components
 
 
 def spiral(height: int, width: int) -> np.ndarray:
@@ -108,8 +108,9 @@ def test_rejects_bad_input(bad, connectivity, message):
         connected_components(bad, connectivity)
 
 
-def graph_reference(mask: np.ndarray, depth: np.ndarray, step: float, connectivity: int) -> np.ndarray:
-    """Component index per pixel from scipy's graph components over the edges the docstring allows."""
+def graph_reference(mask: np.ndarray, depth: np.ndarray, step: float, connectivity: int, joins=None) -> np.ndarray:
+    """Component index per pixel from scipy's graph components over the edges the docstring allows
+    (and, with ``joins``, over those for which ``joins(a, b)`` of the two pixel slices is True)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components as graph_components
 
@@ -123,6 +124,8 @@ def graph_reference(mask: np.ndarray, depth: np.ndarray, step: float, connectivi
         a = (slice(y0, y1), slice(x0, x1))
         b = (slice(y0 + dy, y1 + dy), slice(x0 + dx, x1 + dx))
         ok = mask[a] & mask[b] & (np.abs(depth[a] - depth[b]) <= step * np.minimum(depth[a], depth[b]))
+        if joins is not None:
+            ok &= joins(a, b)
         rows.append(index[a][ok])
         cols.append(index[b][ok])
     rows, cols = np.concatenate(rows), np.concatenate(cols)
@@ -146,3 +149,37 @@ def test_depth_edges_split_components(connectivity, device):
     pairs = np.unique(np.stack([labels[mask], reference[mask]], axis=1), axis=0)
     assert len(pairs) == out.count == len(np.unique(reference[mask]))
     assert out.count > connected_components(torch.from_numpy(mask), connectivity).count
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_surface_test_splits_components(device):
+    """With normals and points, neighbours join only where the normals' cosine is at least min_cos
+    and each point is within max_offset of its depth from the other's tangent plane (scipy
+    reference of that rule, on noisy normals and points; pixels without a normal join nothing)."""
+    rng = np.random.default_rng(7)
+    h, w = 48, 64
+    yy, xx = np.mgrid[0:h, 0:w]
+    depth = (2.0 + 0.002 * rng.standard_normal((h, w))).astype(np.float32)
+    points = np.stack([(xx - 32) / 50 * depth, (yy - 24) / 50 * depth, depth], -1).astype(np.float32)
+    points[..., 2] += np.where(xx > 40, 0.05, 0.0).astype(np.float32)
+    tilt = np.where((yy > 30)[..., None], [0.0, 0.6, 0.8], [0.0, 0.0, 1.0]) + 0.1 * rng.standard_normal((h, w, 3))
+    normals = (tilt / np.linalg.norm(tilt, axis=-1, keepdims=True)).astype(np.float32)
+    normals[rng.random((h, w)) < 0.05] = 0.0
+    mask = rng.random((h, w)) < 0.9
+    min_cos, max_offset = 0.9, 0.01
+
+    def joins(a, b):
+        na, nb, gap = normals[a], normals[b], points[b] - points[a]
+        has = (np.abs(na).sum(-1) > 0) & (np.abs(nb).sum(-1) > 0)
+        return (has & ((na * nb).sum(-1) >= min_cos) & (np.abs((na * gap).sum(-1)) <= max_offset * points[b][..., 2])
+                & (np.abs((nb * gap).sum(-1)) <= max_offset * points[a][..., 2]))
+
+    surfaces = Surfaces(torch.from_numpy(points).to(device), torch.from_numpy(normals).to(device), min_cos, max_offset)
+    out = connected_components(torch.from_numpy(mask).to(device), 4, torch.from_numpy(depth).to(device), 0.05,
+                               measure=False, surfaces=surfaces)
+    labels = out.labels.cpu().numpy()
+    reference = graph_reference(mask, depth.astype(np.float64), 0.05, 4, joins)
+    pairs = np.unique(np.stack([labels[mask], reference[mask]], axis=1), axis=0)
+    assert len(pairs) == out.count == len(np.unique(reference[mask]))
+    plain = connected_components(torch.from_numpy(mask), 4, torch.from_numpy(depth), 0.05).count
+    assert out.count > plain + 100

@@ -54,9 +54,11 @@ def fresh(dynamic: torch.Tensor) -> MotionMask:
 def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     """Current and previous frame identical (R_g = 0, the detector stays quiet), a box at 1.5 m
     (rows 10..24, columns 10..29) before a wall at 3 m; the map holds the wall and the box's left
-    half, so the coarse region is the right half. Without a held mask there is no motion; a held
-    mask overlapping the box prompts it, and the whole box is masked; one elsewhere prompts
-    nothing, and only the coarse half is (coarse regions are always part of the mask)."""
+    8 of 20 columns, so the coarse region is the rest. Without a held mask there is no motion; a held
+    mask overlapping the box prompts it, and the whole box is masked (its face, mostly in front of
+    the map, carries evidence). One elsewhere prompts nothing, but the coarse part (180 px) is
+    larger than sigma_d (4 px at 64x48): it joins the mask and seeds the same growth. With sigma_d
+    above its area, nothing is masked."""
     from d2gslam_warp.geometry.camera import Intrinsics
 
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
@@ -65,7 +67,7 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     obs = Observation(1, 0.0, torch.zeros(48, 64, 3), depth, k)
     previous = Observation(0, 0.0, torch.zeros(48, 64, 3), depth.clone(), k)
     mapped = torch.full((48, 64), 3.0)
-    mapped[10:25, 10:20] = 1.5
+    mapped[10:25, 10:18] = 1.5
     render = RenderOutput(torch.zeros(48, 64, 3), mapped, torch.ones_like(mapped))
     cfg = SeparationConfig()
     args = (obs, previous, torch.eye(4), lambda: render, cfg, GeometricSegmenter(cfg))
@@ -81,9 +83,11 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     elsewhere = torch.zeros_like(box)
     elsewhere[30:40, 40:50] = True
     result = motion_mask(*args, fresh(elsewhere))
-    right_half = box.clone()
-    right_half[:, :20] = False
-    assert result.prompts == 0 and torch.equal(result.moving, right_half)
+    assert result.prompts == 0 and torch.equal(result.moving, box)
+    small = SeparationConfig(min_area=20000.0)  # 200 px at 64x48
+    result = motion_mask(obs, previous, torch.eye(4), lambda: render, small, GeometricSegmenter(small),
+                         fresh(elsewhere))
+    assert not result.masked
 
 
 def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():

@@ -1,14 +1,19 @@
-"""The geometric refiner: prompts take their depth-continuous segment, or what the map does not explain in it."""
+"""The geometric refiner on exact planar scenes: prompts grow over motion evidence and stop at supports."""
 
 import pytest
 import torch
 from conftest import DEVICES
+from planar_scene import K, planar_scene
 
-from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts, in_front_of_map
+from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.separation.evidence import Evidence, in_front_of_map, motion_evidence, seen_past
+from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts
+from d2gslam_warp.separation.surfaces import surface_segments
 
 
 def scene(device: str):
-    """40x60: a wall at 3 m, a floor (rows 30..39) rising to 2 m, two boxes the static map lacks:
+    """For the carried mask: 40x60, a wall at 3 m, a floor (rows 30..39) rising to 2 m, two boxes the static map lacks:
     A at 1.5 m (rows 10..29, columns 5..19, standing on the floor) and B at 2.0 m touching A's
     right side (rows 5..24, columns 20..34)."""
     static = torch.full((40, 60), 3.0)
@@ -25,85 +30,165 @@ def scene(device: str):
     return depth.to(device), static.to(device), a.to(device), b.to(device)
 
 
-def covered(depth: torch.Tensor) -> torch.Tensor:
-    """A static map that renders a surface at every pixel."""
-    return torch.ones_like(depth, dtype=torch.bool)
+def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor | None = None,
+                seen: list[torch.Tensor] = ()) -> Evidence:
+    """The motion evidence of a planar-scene frame against a static map rendering ``static``
+    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen``."""
+    alpha = torch.ones_like(depth) if alpha is None else alpha
+    cfg = SeparationConfig()
+    in_front = in_front_of_map(depth, static * alpha, alpha, cfg.min_alpha, cfg.front_margin)
+    return motion_evidence(in_front, alpha > cfg.min_alpha, list(seen), surface_segments(depth, K, cfg))
+
+
+def scores(grown: torch.Tensor, truth: torch.Tensor) -> tuple[float, float]:
+    """(IoU, precision) of ``grown`` against ``truth``."""
+    hit = float((grown & truth).sum())
+    return hit / float((grown | truth).sum()), hit / max(float(grown.sum()), 1.0)
+
+
+def grow(points: list[list[float]], evidence: Evidence, depth: torch.Tensor, share: float = 0.5,
+         seeds: torch.Tensor | None = None) -> torch.Tensor:
+    seeds = torch.zeros_like(depth, dtype=torch.bool) if seeds is None else seeds
+    xy = torch.tensor(points, dtype=torch.float32, device=depth.device).reshape(-1, 2)
+    return grow_prompts(xy, seeds, evidence, depth, 0.05, share)
+
+
+def wall_patch(depth: torch.Tensor) -> torch.Tensor:
+    """[H, W] bool a patch of the planar scene's wall (rows 2..11, columns 2..19)."""
+    patch = torch.zeros_like(depth, dtype=torch.bool)
+    patch[2:12, 2:20] = True
+    return patch
+
+
+@pytest.fixture
+def planar(device):
+    depth, masks = planar_scene()
+    room, _ = planar_scene(())
+    return depth.to(device), room.to(device), {k: v.to(device) for k, v in masks.items()}
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_prompt_grows_into_its_object_only(device):
-    depth, static, a, b = scene(device)
-    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
-    assert torch.equal(candidates, a | b)
-    grown = grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, covered(depth), depth, 0.05, 0.1)
-    assert torch.equal(grown, a)
-    two = torch.tensor([[12.0, 20.0], [30.0, 8.0]], device=device)
-    both = grow_prompts(two, candidates, covered(depth), depth, 0.05, 0.1)
-    assert torch.equal(both, a | b)
+def test_prompt_grows_into_its_object_and_stops_at_its_support(planar, device):
+    """The box's lowest rows see the floor just behind them (no evidence of their own), yet its
+    face carries evidence and is taken whole; the floor it stands on is not. Two prompts take two
+    objects. Not quite IoU 1: the one-pixel crease where the box meets the floor has a normal of
+    neither and is a surface of its own."""
+    depth, room, masks = planar
+    evidence = evidence_of(depth, room)
+    assert not (evidence.moving & masks["box"]).all()
+    box = grow([[22.0, 40.0]], evidence, depth)
+    iou, precision = scores(box, masks["box"])
+    assert precision == 1.0 and iou > 0.95
+    both = grow([[22.0, 40.0], [49.0, 36.0]], evidence, depth)
+    iou, precision = scores(both, masks["box"] | masks["crate"])
+    assert precision == 1.0 and iou > 0.95
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_prompts_off_the_candidates_or_the_image_grow_nothing(device):
-    depth, static, a, b = scene(device)
-    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
-    prompts = torch.tensor([[50.0, 35.0], [-3.0, 10.0], [70.0, 10.0]], device=device)
-    assert not grow_prompts(prompts, candidates, covered(depth), depth, 0.05, 0.1).any()
-    assert not grow_prompts(torch.zeros((0, 2), device=device), candidates, covered(depth), depth, 0.05, 0.1).any()
+def test_a_board_on_the_wall_is_grown_without_the_wall(planar, device):
+    """The board is 0.1 m in front of the wall (depth-continuous with it at the 5 % step): the
+    prompt takes the board only."""
+    depth, room, masks = planar
+    board = grow([[54.0, 20.0]], evidence_of(depth, room), depth)
+    assert bool(masks["board"][20, 54])
+    iou, precision = scores(board, masks["board"])
+    assert precision == 1.0 and iou > 0.9
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_a_prompt_takes_its_whole_segment_when_enough_of_it_is_in_front(device):
-    """The map wrongly holds A's left half (columns 5..11, as if A had been mapped while at rest):
-    the candidates are A's right 8 of 15 columns, 53 % of A's segment."""
-    depth, static, a, b = scene(device)
-    static[10:30, 5:12] = 1.5
-    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
-    right = a.clone()
-    right[:, :12] = False
-    assert torch.equal(candidates, right | b)
-    prompt = torch.tensor([[15.0, 20.0]], device=device)
-    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.5), a)
-    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.6), right)
+def test_prompts_off_the_evidence_or_the_image_grow_nothing(planar, device):
+    depth, room, masks = planar
+    evidence = evidence_of(depth, room)
+    assert not grow([[70.0, 5.0], [-3.0, 10.0], [90.0, 10.0]], evidence, depth).any()
+    assert not grow([], evidence, depth).any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_a_segment_joined_to_the_floor_grows_over_its_candidates_only(device):
-    """Box C (rows 20..29, columns 40..49) stands on the floor at the floor's depth where they meet,
-    so C and the floor are one segment of 700 px, 100 of them (14 %) in front of the map."""
-    depth, static, a, b = scene(device)
-    c = torch.zeros_like(a)
-    c[20:30, 40:50] = True
-    depth[20:30, 40:50] = 2.4
-    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
-    assert torch.equal(candidates, a | b | c)
-    prompt = torch.tensor([[45.0, 25.0]], device=device)
-    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.2), c)
-    floor = torch.zeros_like(a)
-    floor[30:] = True
-    assert torch.equal(grow_prompts(prompt, candidates, covered(depth), depth, 0.05, 0.1), c | floor)
+def test_a_surface_the_map_half_explains_is_taken_by_its_share(planar, device):
+    """The map wrongly holds the box's left half (as if it had been mapped at rest there): its
+    face carries evidence on about half of its pixels, so it is taken whole at share 0.4 and only
+    as far as its own evidence goes at 0.6."""
+    depth, room, masks = planar
+    box = masks["box"]
+    left = box & (torch.arange(80, device=device) < 24)[None, :]
+    ghost = torch.where(left, depth, room)
+    evidence = evidence_of(depth, ghost)
+    share = float((evidence.moving & box).sum() / box.sum())
+    assert 0.4 < share < 0.6
+    whole = grow([[27.0, 40.0]], evidence, depth, share=0.4)
+    assert scores(whole, box)[0] > 0.95
+    part = grow([[27.0, 40.0]], evidence, depth, share=0.6)
+    assert part.any() and not (part & ~(evidence.moving & box)).any()
+    assert part.sum() >= 0.9 * (evidence.moving & box).sum()
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_holes_in_the_map_do_not_vouch_for_a_segment(device):
-    """The map renders nothing on a lattice of 1-px holes over the wall and the floor (every 3rd row
-    and column: 11 % of the pixels). Those holes are candidates, but they must not hand the wall
-    and floor segment to a prompt on it; a prompt on A still takes A."""
-    depth, static, a, b = scene(device)
+def test_holes_in_the_map_do_not_vouch(planar, device):
+    """The map renders nothing on a lattice of 1-px holes over the room (every 3rd row and
+    column): a prompt on a hole grows nothing, and the box is grown as before."""
+    depth, room, masks = planar
     alpha = torch.ones_like(depth)
-    holes = torch.zeros_like(a)
+    holes = torch.zeros_like(depth, dtype=torch.bool)
     holes[::3, ::3] = True
-    holes &= ~(a | b) & (depth > 0)
+    holes &= ~torch.stack(list(masks.values())).any(0)
     alpha[holes] = 0.0
-    candidates = in_front_of_map(depth, static, alpha, 0.5, 0.05)
-    assert torch.equal(candidates, a | b | holes)
-    seen = alpha > 0.5
-    on_hole = torch.tensor([[45.0, 3.0]], device=device)
-    assert bool(holes[3, 45])
-    grown = grow_prompts(on_hole, candidates, seen, depth, 0.05, 0.1)
-    single = torch.zeros_like(a)
-    single[3, 45] = True
-    assert torch.equal(grown, single)
-    assert torch.equal(grow_prompts(torch.tensor([[12.0, 20.0]], device=device), candidates, seen, depth, 0.05, 0.1), a)
+    evidence = evidence_of(depth, room, alpha)
+    assert bool(holes[3, 69]) and not (evidence.moving & holes).any()
+    assert not grow([[69.0, 3.0]], evidence, depth).any()
+    assert scores(grow([[22.0, 40.0]], evidence, depth), masks["box"])[1] == 1.0
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_detector_pixels_seed_the_growth(planar, device):
+    """No point prompt: a seed pixel on the crate grows the crate; seeds on the wall grow nothing."""
+    depth, room, masks = planar
+    evidence = evidence_of(depth, room)
+    seeds = wall_patch(depth)
+    assert not grow([], evidence, depth, seeds=seeds).any()
+    seeds[36, 49] = True
+    assert scores(grow([], evidence, depth, seeds=seeds), masks["crate"])[0] > 0.9
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_depth_seen_past_is_evidence_where_the_map_has_nothing(device):
+    """The map covers nothing. The previous frame (same camera) held the box but not the crate:
+    it saw past the crate (evidence, the crate is grown whole) and nowhere else; where the box
+    was, the frame now sees the room behind (uncovered, no evidence: a prompt there grows
+    nothing)."""
+    now, masks = planar_scene(("crate",))
+    before, _ = planar_scene(("box",))
+    now, before = now.to(device), before.to(device)
+    crate = masks["crate"].to(device)
+    seen = seen_past(now, Observation(0, 0.0, None, before, K), torch.eye(4, device=device), 0.05)
+    assert torch.equal(seen, crate)
+    evidence = evidence_of(now, now, torch.zeros_like(now), [seen])
+    assert torch.equal(evidence.moving, crate)
+    assert torch.equal(grow([[49.0, 36.0], [22.0, 40.0]], evidence, now), crate)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_an_edge_misregistered_by_a_pixel_is_no_evidence(device):
+    """The earlier frame is the same static room and crate, seen one pixel to the right (a pose
+    error): nothing is seen past. Three pixels to the right (the crate moved), the crate's leading
+    two columns are."""
+    depth, masks = planar_scene(("crate",))
+    depth = depth.to(device)
+    crate = masks["crate"].to(device)
+    identity = torch.eye(4, device=device)
+    one = Observation(0, 0.0, None, torch.roll(depth, 1, 1), K)
+    assert not seen_past(depth, one, identity, 0.05).any()
+    three = Observation(0, 0.0, None, torch.roll(depth, 3, 1), K)
+    seen = seen_past(depth, three, identity, 0.05)
+    leading = crate & ~torch.roll(crate, 2, 1)
+    assert torch.equal(seen, leading)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_segmenter_masks_without_evidence_are_dropped(planar, device):
+    """A segmenter's mask of the box and a patch of wall: the test keeps the box's region only."""
+    depth, room, masks = planar
+    evidence = evidence_of(depth, room)
+    assert torch.equal(evidence.test(masks["box"] | wall_patch(depth), 0.5), masks["box"])
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -112,25 +197,19 @@ def test_a_segment_mostly_under_the_carried_mask_is_taken_whole(device):
     carried, covers A's left 9 of 15 columns (60 %) and a strip of the wall. A is taken whole at
     carry_share 0.5 but not at 0.7; the wall, barely covered, never."""
     depth, static, a, b = scene(device)
-    static[10:30, 5:20] = 1.5
-    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
-    assert torch.equal(candidates, b)
     carried = torch.zeros_like(a)
     carried[10:30, 3:14] = True
-    none = torch.zeros((0, 2), device=device)
     assert torch.equal(grow_carried(carried, depth, 0.05, 0.5), a)
     assert not grow_carried(carried, depth, 0.05, 0.7).any()
-    assert not grow_prompts(none, candidates, covered(depth), depth, 0.05, 0.1).any()
 
 
-def test_unmapped_pixels_are_candidates():
+def test_unmapped_pixels_are_not_in_front_of_the_map():
     depth, static, a, b = scene("cpu")
     alpha = torch.ones_like(depth)
     alpha[35:, 50:] = 0.2
-    candidates = in_front_of_map(depth, static * alpha, alpha, 0.5, 0.05)
-    expected = a | b
-    expected[35:, 50:] = True
-    assert torch.equal(candidates, expected)
+    alpha[10:15, 5:10] = 0.2
+    expected = (a | b) & (alpha > 0.5)
+    assert torch.equal(in_front_of_map(depth, static * alpha, alpha, 0.5, 0.05), expected)
 
 
 def test_dilate():

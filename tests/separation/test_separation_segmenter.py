@@ -8,9 +8,12 @@ import torch
 
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.separation.boxes import Boxes
-from d2gslam_warp.separation.refine import grow_prompts, in_front_of_map
+from d2gslam_warp.separation.evidence import in_front_of_map, motion_evidence
+from d2gslam_warp.separation.refine import grow_prompts
 from d2gslam_warp.separation.segmenter import GeometricSegmenter, Prompts, YoloxSelfieSegmenter, make_segmenter
+from d2gslam_warp.separation.surfaces import surface_segments
 
 
 @pytest.fixture(scope="module")
@@ -54,15 +57,19 @@ def test_yolox_selfie_masks_people_by_colour_and_grows_other_boxes(models):
     rgb = torch.full((48, 64, 3), 0.2)
     rgb[5:31, 4:15, 0] = 0.9
     static = torch.full((48, 64), 3.0)
-    candidates = in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05)
+    covered = torch.ones_like(depth, dtype=torch.bool)
+    k = Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)
+    evidence = motion_evidence(in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05), covered, [],
+                               surface_segments(depth, k, cfg))
     boxes = Boxes(torch.tensor([[4.0, 5.0, 25.0, 30.0], [40.0, 20.0, 55.0, 40.0]]), torch.tensor([0.9, 0.8]),
                   torch.tensor([0, 32]))
-    mask = segmenter.segment(Prompts(rgb, depth, torch.zeros((0, 2)), boxes, candidates, torch.ones_like(candidates)))
+    no_seeds = torch.zeros_like(covered)
+    mask = segmenter.segment(Prompts(rgb, depth, torch.zeros((0, 2)), boxes, no_seeds, evidence))
     red = torch.zeros(48, 64, dtype=torch.bool)
     red[5:31, 4:15] = True
     ball = torch.zeros(48, 64, dtype=torch.bool)
     ball[20:41, 40:56] = True
     assert torch.equal(mask, red | ball)
-    geometric_only = grow_prompts(torch.tensor([[47.5, 30.0]]), candidates, torch.ones_like(candidates), depth,
-                                  cfg.depth_step, cfg.segment_share)
+    geometric_only = grow_prompts(torch.tensor([[47.5, 30.0]]), no_seeds, evidence, depth, cfg.depth_step,
+                                  cfg.evidence_share)
     assert torch.equal(geometric_only, ball)

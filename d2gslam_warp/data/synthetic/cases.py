@@ -3,8 +3,10 @@ scene (``scene.synthetic_scene``), other objects.
 
 * ``contact``: movers that touch static surfaces and move from frame 0: a tall ``walker`` standing
   on the floor and walking across the view, a ``slider`` sliding along the top of a static
-  ``table``, and a flat ``leaner`` sliding along the back wall it touches (the walker passes in
-  front of it, so it is partly occluded at times).
+  ``table``, and a ``leaner`` (a cabinet 0.3 m deep) sliding along the back wall it touches (the
+  walker passes in front of it, so it is partly occluded at times). The leaner stands out from the
+  wall by more than ``separation.geometric_threshold`` (0.2 m): a thinner board, sliding along
+  the wall parallel to it, moves no depth by that much and leaves the detector nothing to find.
 * ``occlusion``: a floor-to-ceiling static ``pillar`` with a ``passer`` moving behind it (partly,
   then wholly hidden), and an ``entrant`` moving from frame 0 that enters from the left border.
 * ``clutter``: no mover at all; a static ``table`` with a ``box`` on it, a ``crate`` on the floor
@@ -71,7 +73,7 @@ def contact_objects(rng: np.random.Generator, s: np.ndarray) -> tuple[Mover, ...
     slider_y = top_of(support) - slider_half[1]
     slider = box("slider", "moving", slider_half,
                  along([x0 - 0.3, slider_y, z0 + jitter[3]], [x0 + 0.3, slider_y, z0 + jitter[3]], s), rng)
-    leaner_half = (0.3, 0.2, 0.05)
+    leaner_half = (0.3, 0.2, 0.15)
     leaner = box("leaner", "moving", leaner_half,
                  along([-0.6 + jitter[4], -0.2 + jitter[5], BACK_WALL_Z - leaner_half[2]],
                        [0.3 + jitter[4], -0.2 + jitter[5], BACK_WALL_Z - leaner_half[2]], s), rng)

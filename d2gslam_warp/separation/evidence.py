@@ -1,0 +1,115 @@
+"""Motion evidence: which pixels show by themselves that they moved, and which surfaces do.
+
+A pixel has evidence of its own when the frame sees it nearer than something that was seen along
+the same ray before: by more than ``separation.front_margin`` nearer than the static map's render
+(where the map covers the pixel), or by more than ``separation.geometric_threshold`` (the
+detector's) nearer than the previous frame's or the reference frame's depth where the pixel lands
+in it (a pose error over the reference frame's baseline shifts whole surfaces by centimetres). Nearer than everything within one pixel of there, so that a static depth
+edge misregistered by a pixel (pose or render error, rounding) gives no evidence on its near side,
+while a mover that has moved by more than that does. Seeing past where something was is no such
+evidence (it is the background a mover uncovered, or a surface the map has to forget); neither is
+depth continuity with a pixel that has evidence. A surface (``surfaces.py``) carries evidence when at
+least ``separation.evidence_share`` of its pixels that could show it (covered by the map, or with
+evidence) do. Every segmenter's masks go through this test: a mask region without evidence of its
+own is static, however it was prompted.
+"""
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.render.types import expected_depth
+from d2gslam_warp.separation.carry import lookup
+from d2gslam_warp.separation.components import Components, connected_components
+
+
+@dataclass
+class Evidence:
+    """The motion evidence of one frame.
+
+    Attributes:
+        moving: [H, W] bool pixels with evidence of their own (module docstring).
+        known: [H, W] bool pixels that could show evidence: covered by the static map, or in
+            ``moving``.
+        surfaces: the frame's smooth surfaces (``surfaces.surface_segments``).
+    """
+
+    moving: Tensor
+    known: Tensor
+    surfaces: Components
+
+    def share(self, components: Components) -> Tensor:
+        """[K + 1] float64 share of each component's known pixels that have evidence (0 for a
+        component without known pixels and for label 0)."""
+        labels = components.labels.long()
+        hits = torch.bincount(labels[self.moving], minlength=components.count + 1).double()
+        known = torch.bincount(labels[self.known], minlength=components.count + 1).double()
+        share = hits / known.clamp(min=1)
+        share[0] = 0.0
+        return share
+
+    def carried(self, min_share: float) -> Tensor:
+        """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``)."""
+        return (self.share(self.surfaces) >= min_share)[self.surfaces.labels.long()]
+
+    def test(self, mask: Tensor, min_share: float) -> Tensor:
+        """[H, W] bool the 8-connected regions of ``mask`` [H, W] bool that carry evidence."""
+        regions = connected_components(mask, 8, measure=False)
+        return (self.share(regions) >= min_share)[regions.labels.long()]
+
+
+def nearest_around(depth: Tensor) -> Tensor:
+    """[H, W] the smallest valid depth of ``depth`` [H, W] (metres, 0 = none) in each pixel's 3 x 3
+    neighbourhood; +inf where there is none."""
+    valid = torch.where(depth > 0, depth, torch.full_like(depth, float("inf")))
+    return -F.max_pool2d(-valid[None, None], 3, stride=1, padding=1)[0, 0]
+
+
+def in_front_of(depth: Tensor, reference: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels of ``depth`` [H, W] nearer by more than ``margin`` metres than everything
+    within one pixel in ``reference`` [H, W] (metres, 0 = none, on the same pixel grid)."""
+    nearest = nearest_around(reference)
+    return (depth > 0) & torch.isfinite(nearest) & (depth < nearest - margin)
+
+
+def in_front_of_map(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, min_alpha: float, margin: float) -> Tensor:
+    """[H, W] bool pixels the static map covers (alpha above ``min_alpha``) with depth nearer by
+    more than ``margin`` metres than the map's expected depth anywhere within one pixel (where it
+    covers; ``in_front_of``).
+
+    Args:
+        depth: [H, W] observed depth, metres, 0 = none.
+        rendered_depth: [H, W] alpha-weighted depth rendered from the static map, metres.
+        alpha: [H, W] rendered alpha.
+    """
+    covered = alpha > min_alpha
+    expected = torch.where(covered, expected_depth(rendered_depth, alpha), torch.zeros_like(depth))
+    return covered & in_front_of(depth, expected, margin)
+
+
+def seen_past(depth: Tensor, earlier: Observation, T_ec: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels of ``depth`` [H, W] (the current frame's, metres) that the ``earlier``
+    frame saw past: nearer, along its camera's axis, by more than ``margin`` metres than
+    everything it saw within one pixel of where the pixel lands (``T_ec`` [4, 4]: current camera
+    -> its camera)."""
+    landing = lookup(depth, T_ec, earlier.intrinsics)
+    nearest = landing.values(nearest_around(earlier.depth), float("inf"))
+    return landing.inside & torch.isfinite(nearest) & (landing.z < nearest - margin)
+
+
+def motion_evidence(in_front: Tensor, covered: Tensor, seen: list[Tensor], surfaces: Components) -> Evidence:
+    """The evidence of a frame.
+
+    Args:
+        in_front: [H, W] bool pixels nearer than the static map's render (``in_front_of``).
+        covered: [H, W] bool pixels the static map covers.
+        seen: [H, W] bool masks of the pixels earlier frames saw past (``seen_past``).
+        surfaces: the frame's smooth surfaces.
+    """
+    moving = in_front & covered
+    for past in seen:
+        moving = moving | past
+    return Evidence(moving, covered | moving, surfaces)
