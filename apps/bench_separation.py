@@ -6,19 +6,24 @@ seeded from four frames of the twin (the first, the last and two between; one Ga
 pixels at 640x480, scaled with the image area) at their true poses, so the benchmark times real
 renders of a real map without running SLAM; with ``--map ghosts`` the movers' first frame is
 mapped whole too, as a run maps frame 0 (movers at rest there are in the map, moving ones leave a
-ghost where they were). Every frame from the third on is separated by the separation stage at the
-true poses (the detector's hold, the carried mask and the reference frame as in the pipeline;
-masks are not revised backwards). Stages, as ``motion_mask`` charges them: ``r_g`` (geometry residual),
-``detector_ccl`` (its connected components and area test), ``r_p`` (static-map render +
-prediction residual + tau_d), ``prompts`` (coarse components, box detector when the segmenter has
-one, filtering), ``refiner`` (surfaces, evidence, segmenter, union, dilation), ``carry`` (the held mask carried into
-the frame). The first three frames are warm-up (kernel loading) and are not timed.
+ghost where they were). With ``--insert CLIP`` the scene is instead a real static TUM clip with
+movers inserted (``d2gslam generate insert --case``; ``--case`` one of ``insert_cases.py``), its
+twin the clip itself, both resampled to ``--size`` (a 4:3 size). Every frame from the third on
+is separated by the separation stage at the true poses (the detector's hold, the carried mask
+and the reference frame as in the pipeline; masks are not revised backwards). Stages, as
+``motion_mask`` charges them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected
+components and area test), ``r_p`` (static-map render + prediction residual + tau_d),
+``prompts`` (coarse components, box detector when the segmenter has one, filtering),
+``refiner`` (surfaces, gone surfaces of the reference, evidence, segmenter, union, dilation),
+``carry`` (the held mask carried into the frame). The first three frames are warm-up (kernel
+loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and
 writes JSON with every frame's times, IoU/precision/recall against the generator's masks (means over
 the frames with a mover) and the share of the image masked (mean over all timed frames).
 
 Usage: ``python apps/bench_separation.py --device cuda:0 --size 640x480 --out bench_separation.json
+[--case contact] [--map ghosts] [--insert ../shared/data/tum_fr1_xyz_37 --frames 37 --case slow]
 [--segmenter yolox_selfie --models ../shared/models]``
 """
 
@@ -33,8 +38,9 @@ import torch
 
 from d2gslam_warp.cli import parse_size, report
 from d2gslam_warp.config import SeparationConfig, load_config
-from d2gslam_warp.data.synthetic import generate_synthetic
+from d2gslam_warp.data.synthetic import generate_insert, generate_synthetic
 from d2gslam_warp.data.synthetic.cases import CASES
+from d2gslam_warp.data.synthetic.insert_cases import INSERT_CASES
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores
@@ -89,11 +95,26 @@ def bench(args) -> dict:
     if args.frames < MIN_FRAMES:
         raise InputError(f"--frames: at least {MIN_FRAMES} (the first {WARMUP} are warm-up), got {args.frames}")
     work = Path(tempfile.mkdtemp(prefix="bench_separation_"))
-    movers_dir = generate_synthetic(work / "movers", width, height, args.frames, seed=1, progress=False,
-                                    case=args.case)
-    static_dir = generate_synthetic(work / "static", width, height, args.frames, seed=1, progress=False,
-                                    movers=False, case=args.case)
-    movers, static_seq = open_tum_sequence(movers_dir), open_tum_sequence(static_dir)
+    if args.insert:
+        if args.case not in INSERT_CASES:
+            raise InputError(f"--case: with --insert one of {', '.join(INSERT_CASES)}, got {args.case!r}")
+        clip = open_tum_sequence(args.insert, max_frames=args.frames)
+        scale = width / clip.intrinsics.width
+        if round(clip.intrinsics.height * scale) != height:
+            raise InputError(f"--size: {args.size} is not the aspect of {args.insert} "
+                             f"({clip.intrinsics.width}x{clip.intrinsics.height})")
+        movers_dir = generate_insert(args.insert, work / "movers", seed=1, progress=False, max_frames=args.frames,
+                                     case=args.case)
+        movers = open_tum_sequence(movers_dir, scale=scale)
+        static_seq = open_tum_sequence(args.insert, max_frames=args.frames, scale=scale)
+    else:
+        if args.case not in CASES:
+            raise InputError(f"--case: one of {', '.join(CASES)} (or --insert), got {args.case!r}")
+        movers_dir = generate_synthetic(work / "movers", width, height, args.frames, seed=1, progress=False,
+                                        case=args.case)
+        static_dir = generate_synthetic(work / "static", width, height, args.frames, seed=1, progress=False,
+                                        movers=False, case=args.case)
+        movers, static_seq = open_tum_sequence(movers_dir), open_tum_sequence(static_dir)
     if args.masks:
         Path(args.masks).mkdir(parents=True, exist_ok=True)
     k = movers.intrinsics
@@ -135,7 +156,7 @@ def bench(args) -> dict:
     return {
         "device": args.device, "gpu": torch.cuda.get_device_name(args.device) if args.device.startswith("cuda")
         else platform.processor() or platform.machine(),
-        "size": [width, height], "case": args.case, "map": args.map, "settings": args.set,
+        "size": [width, height], "case": args.case, "insert": args.insert, "map": args.map, "settings": args.set,
         "segmenter": args.segmenter, "frames_timed": len(frames),
         "frames_masked": len(masked), "map_gaussians": len(static),
         "stages_ms": {s: summary([f["ms"][s] for f in masked if s in f["ms"]]) for s in STAGES},
@@ -177,7 +198,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--frames", type=int, default=60, help="sequence length (the motion spans it whole)")
-    parser.add_argument("--case", default="default", choices=list(CASES), help="the synthetic scene")
+    parser.add_argument("--case", default="default", choices=sorted(set(CASES) | set(INSERT_CASES)),
+                        help="the synthetic scene, or with --insert the inserted movers")
+    parser.add_argument("--insert", metavar="CLIP", help="a static TUM clip to insert the movers into "
+                                                         "(e.g. ../shared/data/tum_fr1_xyz_37)")
     parser.add_argument("--map", default="twin", choices=["twin", "ghosts"],
                         help="twin: the static map of the mover-free twin; ghosts: and the movers' first frame whole, "
                              "as a run maps frame 0 (movers at rest there stay mapped, moving ones leave ghosts)")

@@ -61,7 +61,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         if args.src is None:
             raise InputError("generate insert: --src TUM_DIR is required")
         out = generate_insert(args.src, args.out, seed=args.seed, objects=args.objects, max_frames=args.frames,
-                              progress=not args.quiet)
+                              progress=not args.quiet, case=args.case)
     print(f"wrote {out}")
     return 0
 
@@ -183,7 +183,9 @@ def build_parser() -> Parser:
     gen.add_argument("--no-movers", action="store_true", help="synthetic: the same room and camera, no movers")
     gen.add_argument("--case", default="default",
                      help="synthetic: the scene: default, contact (movers touching the floor, a table, a wall), "
-                          "occlusion (a static pillar), clutter (static boxes, no movers)")
+                          "occlusion (a static pillar), clutter (static boxes, no movers); insert: the movers: "
+                          "default (floating), contact (boxes sliding on the real desk or floor), slow (the same, "
+                          "3 mm per frame), border (entering from the image borders)")
     gen.add_argument("--quiet", action="store_true", help="no progress lines")
     gen.set_defaults(func=cmd_generate)
 

@@ -186,6 +186,10 @@ class SeparationConfig:
                                 "render by more than front_margin, or than the previous or reference frame saw along "
                                 "the ray by more than geometric_threshold. A prompt grows only over such surfaces and "
                                 "pixels; every segmenter's mask regions must pass the same test.", 0.5)
+    ghost_share: float = doc("A surface of the reference frame has gone (a mover, which the static map may still hold "
+                             "where it was) when the frame sees past at least this share of it by more than "
+                             "geometric_threshold; where the frame lands on it, agreeing with the map is no sign of "
+                             "being static.", 0.1)
     surface_angle: float = doc("Neighbouring pixels lie on one surface only when their normals are within this angle, "
                                "degrees (an object meets the floor it stands on at a crease).", 30.0)
     surface_offset: float = doc("Neighbouring pixels lie on one surface only when each is within this share of its "
@@ -442,7 +446,7 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("hold_frames", "baseline_frames"), lambda v: v >= 0, "must be >= 0"),
         ("separation", ("confirm_frames",), lambda v: 1 <= v <= 254, "must be in [1, 254]"),
         ("separation", ("box_score",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
-        ("separation", ("evidence_share",), lambda v: 0 < v <= 1, "must be in (0, 1]"),
+        ("separation", ("evidence_share", "ghost_share"), lambda v: 0 < v <= 1, "must be in (0, 1]"),
         ("separation", ("surface_angle",), lambda v: 0 < v <= 180, "must be in (0, 180]"),
         ("separation", ("surface_offset",), lambda v: v > 0, "must be positive"),
         ("separation", ("carry_share",), lambda v: v > 0, "must be positive"),

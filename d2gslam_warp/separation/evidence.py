@@ -4,14 +4,17 @@ A pixel has evidence of its own when the frame sees it nearer than something tha
 the same ray before: by more than ``separation.front_margin`` nearer than the static map's render
 (where the map covers the pixel), or by more than ``separation.geometric_threshold`` (the
 detector's) nearer than the previous frame's or the reference frame's depth where the pixel lands
-in it (a pose error over the reference frame's baseline shifts whole surfaces by centimetres). Nearer than everything within one pixel of there, so that a static depth
-edge misregistered by a pixel (pose or render error, rounding) gives no evidence on its near side,
-while a mover that has moved by more than that does. Seeing past where something was is no such
+in it (a pose error over the reference frame's baseline shifts whole surfaces by centimetres).
+Nearer than everything within one pixel of there, so that a static depth edge misregistered by
+a pixel (pose or render error, rounding) gives no evidence on its near side, while a mover that
+has moved by more than that does. Seeing past where something was is no such
 evidence (it is the background a mover uncovered, or a surface the map has to forget); neither is
 depth continuity with a pixel that has evidence. A surface (``surfaces.py``) carries evidence when at
 least ``separation.evidence_share`` of its pixels that could show it (covered by the map, or with
 evidence) do. Every segmenter's masks go through this test: a mask region without evidence of its
-own is static, however it was prompted.
+own is static, however it was prompted. Pixels on a surface of the reference frame that has gone
+since (``gone_surfaces``: a mover, perhaps still in the map where it was) could show evidence
+only by being in front of the map.
 """
 
 from dataclasses import dataclass
@@ -20,10 +23,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.components import Components, connected_components
+from d2gslam_warp.separation.surfaces import surface_segments
 
 
 @dataclass
@@ -32,8 +38,8 @@ class Evidence:
 
     Attributes:
         moving: [H, W] bool pixels with evidence of their own (module docstring).
-        known: [H, W] bool pixels that could show evidence: covered by the static map, or in
-            ``moving``.
+        known: [H, W] bool pixels that could show evidence: covered by the static map where no
+            surface has gone (``gone_surfaces``), or in ``moving``.
         surfaces: the frame's smooth surfaces (``surfaces.surface_segments``).
     """
 
@@ -75,41 +81,62 @@ def in_front_of(depth: Tensor, reference: Tensor, margin: float) -> Tensor:
     return (depth > 0) & torch.isfinite(nearest) & (depth < nearest - margin)
 
 
-def in_front_of_map(depth: Tensor, rendered_depth: Tensor, alpha: Tensor, min_alpha: float, margin: float) -> Tensor:
-    """[H, W] bool pixels the static map covers (alpha above ``min_alpha``) with depth nearer by
-    more than ``margin`` metres than the map's expected depth anywhere within one pixel (where it
-    covers; ``in_front_of``).
-
-    Args:
-        depth: [H, W] observed depth, metres, 0 = none.
-        rendered_depth: [H, W] alpha-weighted depth rendered from the static map, metres.
-        alpha: [H, W] rendered alpha.
-    """
+def map_depth(rendered_depth: Tensor, alpha: Tensor, min_alpha: float) -> Tensor:
+    """[H, W] the static map's expected depth (metres) where it covers a pixel (alpha [H, W] above
+    ``min_alpha``), 0 elsewhere; ``rendered_depth`` [H, W] is the alpha-weighted render."""
     covered = alpha > min_alpha
-    expected = torch.where(covered, expected_depth(rendered_depth, alpha), torch.zeros_like(depth))
-    return covered & in_front_of(depth, expected, margin)
+    return torch.where(covered, expected_depth(rendered_depth, alpha), torch.zeros_like(rendered_depth))
 
 
-def seen_past(depth: Tensor, earlier: Observation, T_ec: Tensor, margin: float) -> Tensor:
-    """[H, W] bool pixels of ``depth`` [H, W] (the current frame's, metres) that the ``earlier``
-    frame saw past: nearer, along its camera's axis, by more than ``margin`` metres than
-    everything it saw within one pixel of where the pixel lands (``T_ec`` [4, 4]: current camera
-    -> its camera)."""
-    landing = lookup(depth, T_ec, earlier.intrinsics)
-    nearest = landing.values(nearest_around(earlier.depth), float("inf"))
+def in_front_of_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels the static map covers with observed depth ``depth`` [H, W] nearer by more
+    than ``margin`` metres than the map's ``expected`` depth [H, W] (``map_depth``) anywhere within
+    one pixel where it covers (``in_front_of``)."""
+    return (expected > 0) & in_front_of(depth, expected, margin)
+
+
+def gone_surfaces(depth: Tensor, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Tensor:
+    """[H, W] bool pixels of the current frame (depth ``depth`` [H, W], metres) that land, through
+    ``T_ec`` [4, 4] (current camera -> earlier camera), on a surface of the ``earlier`` frame that
+    has gone: the current frame sees past at least ``separation.ghost_share`` of the surface's
+    pixels, by more than ``separation.geometric_threshold``. Such a surface was a mover; the static
+    map may still hold it where it was (a ghost: frame 0 is mapped whole), and where the mover
+    still overlaps that place the frame agrees with the map, which shows nothing. The earlier
+    frame's own surfaces, not the render's: a render blurs the crease where a mover meets the
+    floor or the wall, and its surfaces run on into them."""
+    past = seen_past(earlier.depth, depth, torch.linalg.inv(T_ec), earlier.intrinsics, cfg.geometric_threshold)
+    surfaces = surface_segments(earlier.depth, earlier.intrinsics, cfg)
+    labels = surfaces.labels.long()
+    hits = torch.bincount(labels[past], minlength=surfaces.count + 1).double()
+    size = torch.bincount(labels.flatten(), minlength=surfaces.count + 1).double()
+    gone = hits >= cfg.ghost_share * size.clamp(min=1)
+    gone[0] = False
+    return lookup(depth, T_ec, earlier.intrinsics).values(gone[labels], False)
+
+
+def seen_past(depth: Tensor, earlier_depth: Tensor, T_ec: Tensor, intrinsics: Intrinsics, margin: float) -> Tensor:
+    """[H, W] bool pixels of ``depth`` [H, W] (the current frame's, metres) that an earlier frame
+    saw past: nearer, along its camera's axis, by more than ``margin`` metres than everything it
+    saw (``earlier_depth`` [H, W], metres, 0 = none) within one pixel of where the pixel lands
+    (``T_ec`` [4, 4]: current camera -> its camera; ``intrinsics``: the camera of both)."""
+    landing = lookup(depth, T_ec, intrinsics)
+    nearest = landing.values(nearest_around(earlier_depth), float("inf"))
     return landing.inside & torch.isfinite(nearest) & (landing.z < nearest - margin)
 
 
-def motion_evidence(in_front: Tensor, covered: Tensor, seen: list[Tensor], surfaces: Components) -> Evidence:
+def motion_evidence(in_front: Tensor, covered: Tensor, ghosts: Tensor, seen: list[Tensor],
+                    surfaces: Components) -> Evidence:
     """The evidence of a frame.
 
     Args:
-        in_front: [H, W] bool pixels nearer than the static map's render (``in_front_of``).
+        in_front: [H, W] bool pixels nearer than the static map's render (``in_front_of_map``).
         covered: [H, W] bool pixels the static map covers.
+        ghosts: [H, W] bool pixels on a surface that has gone (``gone_surfaces``), where the map
+            may render a ghost: they could show evidence only by being in front of it.
         seen: [H, W] bool masks of the pixels earlier frames saw past (``seen_past``).
         surfaces: the frame's smooth surfaces.
     """
     moving = in_front & covered
     for past in seen:
         moving = moving | past
-    return Evidence(moving, covered | moving, surfaces)
+    return Evidence(moving, (covered & ~ghosts) | moving, surfaces)

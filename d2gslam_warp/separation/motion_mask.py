@@ -22,7 +22,7 @@ from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.evidence import in_front_of_map, motion_evidence, seen_past
+from d2gslam_warp.separation.evidence import gone_surfaces, in_front_of_map, map_depth, motion_evidence, seen_past
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
 from d2gslam_warp.separation.refine import carried_segments, dilate
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
@@ -181,10 +181,13 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         boxes = Boxes.empty(obs.depth.device) if segmenter.detector is None else segmenter.detector.detect(obs.rgb)
         boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
     with stage("refiner"):
-        in_front = in_front_of_map(obs.depth, depth_render, alpha, cfg.min_alpha, cfg.front_margin)
+        expected = map_depth(depth_render, alpha, cfg.min_alpha)
+        in_front = in_front_of_map(obs.depth, expected, cfg.front_margin)
+        ghosts = (torch.zeros_like(in_front) if reference is None
+                  else gone_surfaces(obs.depth, reference.obs, reference.T_rc, cfg))
         earlier = [(previous, T_pc)] + ([] if reference is None else [(reference.obs, reference.T_rc)])
-        passed = [seen_past(obs.depth, frame, T_ec, cfg.geometric_threshold) for frame, T_ec in earlier]
-        evidence = motion_evidence(in_front, alpha > cfg.min_alpha, passed, surface_segments(obs.depth, k, cfg))
+        passed = [seen_past(obs.depth, frame.depth, T_ec, k, cfg.geometric_threshold) for frame, T_ec in earlier]
+        evidence = motion_evidence(in_front, expected > 0, ghosts, passed, surface_segments(obs.depth, k, cfg))
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, confirmed | kept, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
         radius = length_at_resolution(cfg.dilation, k.width, k.height)

@@ -24,8 +24,10 @@ FACES = {
 """Front faces: name -> (z, (x_min, x_max), (y_min, y_max)), metres."""
 
 
-def planar_scene(objects: tuple[str, ...] = tuple(FACES)) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """[60, 80] float32 depth (metres) of the room with ``objects``, and each object's [60, 80] bool mask."""
+def planar_scene(objects: tuple[str, ...] = tuple(FACES),
+                 shifts: dict[str, float] | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """[60, 80] float32 depth (metres) of the room with ``objects``, each moved along x by its
+    ``shifts`` entry (metres, default none), and each object's [60, 80] bool mask."""
     v, u = np.mgrid[0:K.height, 0:K.width].astype(np.float64)
     rx, ry = (u - K.cx) / K.fx, (v - K.cy) / K.fy
     depth = np.full(u.shape, WALL_Z)
@@ -34,8 +36,29 @@ def planar_scene(objects: tuple[str, ...] = tuple(FACES)) -> tuple[torch.Tensor,
     owner = np.full(u.shape, "", dtype=object)
     for name in objects:
         z, (x0, x1), (y0, y1) = FACES[name]
+        x0, x1 = x0 + (shifts or {}).get(name, 0.0), x1 + (shifts or {}).get(name, 0.0)
         hit = (rx * z >= x0) & (rx * z <= x1) & (ry * z >= y0) & (ry * z <= y1) & (z < depth)
         depth[hit] = z
         owner[hit] = name
     masks = {name: torch.from_numpy(owner == name) for name in objects}
     return torch.from_numpy(depth.astype(np.float32)), masks
+
+
+def pitched_scene(pitch_deg: float = 15.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """[60, 80] float32 depth (metres) and [60, 80] bool mask of a ``walker`` face (z = 2.5 m,
+    x in [-0.3, 0.3], from y = -0.5 m down to the floor at y = FLOOR_Y) standing on the floor in
+    front of the wall, seen by the camera at the origin pitched down by ``pitch_deg`` (as a
+    camera held above the floor looks at a person standing on it)."""
+    v, u = np.mgrid[0:K.height, 0:K.width].astype(np.float64)
+    c, s = np.cos(np.radians(pitch_deg)), np.sin(np.radians(pitch_deg))
+    d_cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], axis=-1)
+    R_wc = np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])  # camera y (down) tilts towards +z
+    d = d_cam @ R_wc.T  # world ray directions; the camera z component of d_cam is 1
+    t_wall = np.where(d[..., 2] > 0, WALL_Z / np.maximum(d[..., 2], 1e-9), np.inf)
+    t_floor = np.where(d[..., 1] > 0, FLOOR_Y / np.maximum(d[..., 1], 1e-9), np.inf)
+    t_face = np.where(d[..., 2] > 0, 2.5 / np.maximum(d[..., 2], 1e-9), np.inf)
+    hit = np.where(np.isfinite(t_face)[..., None], t_face[..., None] * d[..., :2], np.inf)
+    on_face = (np.abs(hit[..., 0]) <= 0.3) & (hit[..., 1] >= -0.5) & (hit[..., 1] <= FLOOR_Y)
+    t_face = np.where(on_face, t_face, np.inf)
+    t = np.minimum(np.minimum(t_wall, t_floor), t_face)
+    return torch.from_numpy(t.astype(np.float32)), torch.from_numpy(on_face & (t_face <= np.minimum(t_wall, t_floor)))

@@ -7,7 +7,8 @@ from planar_scene import K, planar_scene
 
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.separation.evidence import Evidence, in_front_of_map, motion_evidence, seen_past
+from d2gslam_warp.separation.evidence import (Evidence, gone_surfaces, in_front_of_map, map_depth, motion_evidence,
+                                              seen_past)
 from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts
 from d2gslam_warp.separation.surfaces import surface_segments
 
@@ -31,13 +32,19 @@ def scene(device: str):
 
 
 def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor | None = None,
-                seen: list[torch.Tensor] = ()) -> Evidence:
+                seen: list[torch.Tensor] = (), reference: torch.Tensor | None = None) -> Evidence:
     """The motion evidence of a planar-scene frame against a static map rendering ``static``
-    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen``."""
+    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen``, and with
+    ``reference`` (depth of an earlier frame at the same pose) the pixels on its gone surfaces
+    (``gone_surfaces``) excluded from the known pixels."""
     alpha = torch.ones_like(depth) if alpha is None else alpha
     cfg = SeparationConfig()
-    in_front = in_front_of_map(depth, static * alpha, alpha, cfg.min_alpha, cfg.front_margin)
-    return motion_evidence(in_front, alpha > cfg.min_alpha, list(seen), surface_segments(depth, K, cfg))
+    expected = map_depth(static * alpha, alpha, cfg.min_alpha)
+    in_front = in_front_of_map(depth, expected, cfg.front_margin)
+    identity = torch.eye(4, device=depth.device)
+    ghosts = (torch.zeros_like(in_front) if reference is None
+              else gone_surfaces(depth, Observation(0, 0.0, None, reference, K), identity, cfg))
+    return motion_evidence(in_front, expected > 0, ghosts, list(seen), surface_segments(depth, K, cfg))
 
 
 def scores(grown: torch.Tensor, truth: torch.Tensor) -> tuple[float, float]:
@@ -71,8 +78,8 @@ def planar(device):
 def test_prompt_grows_into_its_object_and_stops_at_its_support(planar, device):
     """The box's lowest rows see the floor just behind them (no evidence of their own), yet its
     face carries evidence and is taken whole; the floor it stands on is not. Two prompts take two
-    objects. Not quite IoU 1: the one-pixel crease where the box meets the floor has a normal of
-    neither and is a surface of its own."""
+    objects. Not quite IoU 1: the box's bottom row, on the crease, lies nearer to the floor pixel
+    below it than to the box pixel above, takes the floor's normal and stays with the floor."""
     depth, room, masks = planar
     evidence = evidence_of(depth, room)
     assert not (evidence.moving & masks["box"]).all()
@@ -123,6 +130,44 @@ def test_a_surface_the_map_half_explains_is_taken_by_its_share(planar, device):
 
 
 @pytest.mark.parametrize("device", DEVICES)
+def test_a_mover_over_its_own_ghost_is_taken_whole(device):
+    """The map holds the box 0.15 m left of where it is now (mapped there, as the reference frame
+    saw it, then moved; 0.4 m wide, so 62 % of it overlaps its ghost). Without the reference the
+    box's face shows evidence only where it left the ghost (below evidence_share) and is grown only
+    there; with it, the box's old face has gone and the agreeing part counts for nothing, so the
+    face is taken whole and nothing else."""
+    depth, masks = planar_scene(("box",))
+    mapped, _ = planar_scene(("box",), shifts={"box": -0.15})
+    depth, mapped, box = depth.to(device), mapped.to(device), masks["box"].to(device)
+    share = float((evidence_of(depth, mapped).moving & box).sum() / box.sum())
+    assert 0.2 < share < 0.5
+    prompt = [[29.0, 40.0]]  # on the part that left the ghost
+    part = grow(prompt, evidence_of(depth, mapped), depth)
+    assert part.any() and scores(part, box)[0] < 0.5
+    whole = grow(prompt, evidence_of(depth, mapped, reference=mapped), depth)
+    iou, precision = scores(whole, box)
+    assert precision == 1.0 and iou > 0.95
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_surface_of_an_earlier_frame_seen_past_has_gone(device):
+    """The reference frame saw the box 0.15 m left of where it is now: the current frame sees the
+    wall and floor behind 38 % of the box's old face, so that face has gone, and the current
+    pixels landing on it (the old footprint: the part of the box still there and the uncovered
+    wall) are exactly the old box. The floor, wall and a reference identical to the frame have
+    nothing gone."""
+    depth, _ = planar_scene(("box",))
+    earlier, old = planar_scene(("box",), shifts={"box": -0.15})
+    depth, earlier = depth.to(device), earlier.to(device)
+    cfg = SeparationConfig()
+    identity = torch.eye(4, device=device)
+    reference = Observation(0, 0.0, None, earlier, K)
+    gone = gone_surfaces(depth, reference, identity, cfg)
+    assert scores(gone, old["box"].to(device))[0] > 0.95
+    assert not gone_surfaces(depth, Observation(0, 0.0, None, depth, K), identity, cfg).any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
 def test_holes_in_the_map_do_not_vouch(planar, device):
     """The map renders nothing on a lattice of 1-px holes over the room (every 3rd row and
     column): a prompt on a hole grows nothing, and the box is grown as before."""
@@ -159,7 +204,7 @@ def test_depth_seen_past_is_evidence_where_the_map_has_nothing(device):
     before, _ = planar_scene(("box",))
     now, before = now.to(device), before.to(device)
     crate = masks["crate"].to(device)
-    seen = seen_past(now, Observation(0, 0.0, None, before, K), torch.eye(4, device=device), 0.05)
+    seen = seen_past(now, before, torch.eye(4, device=device), K, 0.05)
     assert torch.equal(seen, crate)
     evidence = evidence_of(now, now, torch.zeros_like(now), [seen])
     assert torch.equal(evidence.moving, crate)
@@ -175,10 +220,8 @@ def test_an_edge_misregistered_by_a_pixel_is_no_evidence(device):
     depth = depth.to(device)
     crate = masks["crate"].to(device)
     identity = torch.eye(4, device=device)
-    one = Observation(0, 0.0, None, torch.roll(depth, 1, 1), K)
-    assert not seen_past(depth, one, identity, 0.05).any()
-    three = Observation(0, 0.0, None, torch.roll(depth, 3, 1), K)
-    seen = seen_past(depth, three, identity, 0.05)
+    assert not seen_past(depth, torch.roll(depth, 1, 1), identity, K, 0.05).any()
+    seen = seen_past(depth, torch.roll(depth, 3, 1), identity, K, 0.05)
     leading = crate & ~torch.roll(crate, 2, 1)
     assert torch.equal(seen, leading)
 
@@ -209,7 +252,7 @@ def test_unmapped_pixels_are_not_in_front_of_the_map():
     alpha[35:, 50:] = 0.2
     alpha[10:15, 5:10] = 0.2
     expected = (a | b) & (alpha > 0.5)
-    assert torch.equal(in_front_of_map(depth, static * alpha, alpha, 0.5, 0.05), expected)
+    assert torch.equal(in_front_of_map(depth, map_depth(static * alpha, alpha, 0.5), 0.05), expected)
 
 
 def test_dilate():

@@ -59,7 +59,7 @@ def test_yolox_selfie_masks_people_by_colour_and_grows_other_boxes(models):
     static = torch.full((48, 64), 3.0)
     covered = torch.ones_like(depth, dtype=torch.bool)
     k = Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)
-    evidence = motion_evidence(in_front_of_map(depth, static, torch.ones_like(depth), 0.5, 0.05), covered, [],
+    evidence = motion_evidence(in_front_of_map(depth, static, 0.05), covered, ~covered, [],
                                surface_segments(depth, k, cfg))
     boxes = Boxes(torch.tensor([[4.0, 5.0, 25.0, 30.0], [40.0, 20.0, 55.0, 40.0]]), torch.tensor([0.9, 0.8]),
                   torch.tensor([0, 32]))

@@ -3,7 +3,7 @@
 import pytest
 import torch
 from conftest import DEVICES
-from planar_scene import K, planar_scene
+from planar_scene import K, pitched_scene, planar_scene
 
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.separation.refine import depth_segments
@@ -12,7 +12,7 @@ from d2gslam_warp.separation.surfaces import back_project, surface_normals, surf
 
 def test_normals_are_the_planes_normals():
     """The wall's normal is the z axis and the floor's the y axis (up to sign), on the border too
-    (one-sided differences); the pixels where wall and floor meet have a mixed one, and a pixel
+    (one-sided differences); the pixels where wall and floor meet take one of the two, and a pixel
     with no depth-continuous neighbour along an axis (the far floor, receding by more than the
     5 % depth step per row at a grazing angle) has none."""
     depth, _ = planar_scene(())
@@ -52,3 +52,24 @@ def test_objects_are_surfaces_apart_from_their_supports(device):
         labels = surfaces[inner].unique()
         assert labels.numel() == 1, name
         assert not ((surfaces == labels[0]) & ~mask).any(), f"{name}'s surface reaches past it"
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("pitch", [10.0, 30.0])
+def test_a_face_standing_on_the_floor_seen_from_above_is_its_own_surface(device, pitch):
+    """A camera pitched down sees a vertical face standing on the floor; depth runs on from the
+    face into the floor. Central differences give the pixels on the crease a blend of both
+    normals, within the angle of each face in two steps, and at these pitches joined the face to
+    the floor; the one-sided differences along the flatter side keep them apart: the face's inner
+    pixels lie in one surface that holds nothing else, and the floor's surface holds none of the
+    face."""
+    depth, face = pitched_scene(pitch)
+    depth, face = depth.to(device), face.to(device)
+    surfaces = surface_segments(depth, K, SeparationConfig()).labels
+    inner = face & face.roll(1, 0) & face.roll(-1, 0) & face.roll(1, 1) & face.roll(-1, 1)
+    assert inner.sum() > 100
+    labels = surfaces[inner].unique()
+    assert labels.numel() == 1
+    assert not ((surfaces == labels[0]) & ~face).any()
+    floor = surfaces[-1, 40]
+    assert not ((surfaces == floor) & face).any()

@@ -11,7 +11,8 @@ A pixel takes the mover's colour and depth where the mover's 16-bit depth is sma
 real one or the real depth is invalid (0); everywhere else colour and depth are the source
 values unchanged. The motion mask is the set of those pixels (plus the source's own mask, if
 it has one, where nothing was inserted). Movers may pass through real geometry: only the
-visible parts are drawn.
+visible parts are drawn. ``--case`` picks harder movers (``insert_cases.py``): boxes resting on
+the real desk, slow ones, movers entering from the border.
 """
 
 import os
@@ -20,6 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from d2gslam_warp.data.frame import Frame
+from d2gslam_warp.data.synthetic.insert_cases import (
+    INSERT_CASES,
+    MOVER_CYCLES_PER_M,
+    entering_movers,
+    resting_boxes,
+)
 from d2gslam_warp.data.synthetic.raycast import cast_primitives, pixel_directions, world_rays
 from d2gslam_warp.data.synthetic.scene import (
     MAX_PLACEMENT_TRIES,
@@ -54,8 +61,6 @@ CAMERA_MARGIN = 0.3
 movers' anchor depth."""
 VIEW_BORDER = 0.1
 """A mover's centre must stay this fraction of the image size away from the image border."""
-MOVER_CYCLES_PER_M = (3.0, 80.0)
-"""Texture frequencies of the inserted movers, finer than the room's to suit their ~10 cm size."""
 
 
 def inserted_mover(rng: np.random.Generator, i: int, anchor_c: np.ndarray, size: float, lane: float,
@@ -198,8 +203,25 @@ def insert_frame(frame: Frame, k: int, movers: tuple[Mover, ...], intrinsics: In
     return rgb, depth, mask
 
 
+def case_movers(case: str, rng: np.random.Generator, T_wc: np.ndarray, reference: int, ref_depth: np.ndarray,
+                intrinsics: Intrinsics, count: int) -> tuple[Mover, ...] | None:
+    """The movers of an insert case (``insert_cases.py``; ``default``: ``inserted_movers``), or
+    None where there is no room for them."""
+    if case in ("contact", "slow"):
+        return resting_boxes(rng, ref_depth, intrinsics, T_wc[reference], len(T_wc), count, case == "slow")
+    movers = inserted_movers(rng, T_wc, reference, float(np.median(ref_depth[ref_depth > 0])), intrinsics, count)
+    if case == "default" or movers is None:
+        return movers
+    T_cw_ref = np.linalg.inv(T_wc[reference])
+    anchors = np.stack([T_cw_ref[:3, :3] @ m.T_wo[-1, :3, 3] + T_cw_ref[:3, 3] for m in movers])
+    size = movers[0].size[0]
+    entering = entering_movers(rng, anchors, size, intrinsics, T_wc[reference], len(T_wc))
+    far_enough = clearance(entering, T_wc, None, margin=INSERT_MARGIN_M, camera_margin=CAMERA_MARGIN * anchors[0, 2])
+    return entering if far_enough >= 0.0 else None
+
+
 def generate_insert(src_dir: str | os.PathLike, out_dir: str | os.PathLike, seed: int = 0, objects: int = 2,
-                    progress: bool = True, max_frames: int | None = None) -> Path:
+                    progress: bool = True, max_frames: int | None = None, case: str = "default") -> Path:
     """Write ``src_dir`` with moving objects inserted to ``out_dir`` (same layout as synthetic).
 
     Args:
@@ -210,14 +232,18 @@ def generate_insert(src_dir: str | os.PathLike, out_dir: str | os.PathLike, seed
         objects: number of movers, 1..MAX_OBJECTS.
         progress: report progress on stderr.
         max_frames: use only the first frames of the source (None: all).
+        case: the movers, one of INSERT_CASES (``insert_cases.py``).
 
     Returns:
         The output folder.
 
     Raises:
         InputError: bad arguments, an unreadable source, a frame without ground truth, a middle
-            frame without valid depth, no room for the movers, or a non-empty ``out_dir``.
+            frame without valid depth (or, for ``contact`` and ``slow``, without a support plane), no
+            room for the movers, or a non-empty ``out_dir``.
     """
+    if case not in INSERT_CASES:
+        raise InputError(f"--case: insert takes one of {', '.join(INSERT_CASES)}, got {case!r}")
     if not 1 <= objects <= MAX_OBJECTS:
         raise InputError(f"--objects: must be 1..{MAX_OBJECTS}, got {objects}")
     if seed < 0:
@@ -234,8 +260,7 @@ def generate_insert(src_dir: str | os.PathLike, out_dir: str | os.PathLike, seed
     if len(valid) == 0:
         raise InputError(f"{seq.records[reference].depth_path}: the middle frame has no valid depth")
     intrinsics = seq.intrinsics
-    movers = inserted_movers(np.random.default_rng([seed, 2]), T_wc, reference, float(np.median(valid)),
-                             intrinsics, objects)
+    movers = case_movers(case, np.random.default_rng([seed, 2]), T_wc, reference, ref_depth, intrinsics, objects)
     if movers is None:
         raise InputError(f"{src}: cannot place {objects} movers clear of the camera path")
     directions_c = pixel_directions(intrinsics)
@@ -244,7 +269,7 @@ def generate_insert(src_dir: str | os.PathLike, out_dir: str | os.PathLike, seed
         for k in track(range(len(seq)), len(seq), "inserting movers", progress):
             frame = seq[k]
             writer.add(frame.timestamp, *insert_frame(frame, k, movers, intrinsics, directions_c))
-        generator = {"mode": "insert", "source": str(src.resolve()), "seed": seed, "objects": objects,
+        generator = {"mode": "insert", "case": case, "source": str(src.resolve()), "seed": seed, "objects": objects,
                      "max_frames": max_frames, "frames": len(seq), "width": intrinsics.width,
                      "height": intrinsics.height, "depth_scale": DEPTH_SCALE,
                      "movers_camera": "pinhole with the source intrinsics, distortion ignored"}
