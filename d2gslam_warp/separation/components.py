@@ -133,3 +133,13 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
            area=area, sum_xy=sum_xy, box=box)
     centroid = sum_xy / area[:, None].to(torch.float64)
     return Components(labels.reshape(height, width), area, centroid, box)
+
+
+def covered_components(components: Components, region: Tensor, min_share: float) -> Tensor:
+    """[K + 1] bool: label 1..K has at least ``min_share`` of its pixels in ``region`` [H, W] bool;
+    label 0 False."""
+    hits = torch.bincount(components.labels.long()[region], minlength=components.count + 1).double()
+    area = torch.cat([hits.new_ones(1), components.area.double().clamp(min=1)])
+    covered = hits / area >= min_share
+    covered[0] = False
+    return covered

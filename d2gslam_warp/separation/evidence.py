@@ -28,7 +28,7 @@ from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.separation.carry import lookup
-from d2gslam_warp.separation.components import Components, connected_components
+from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.surfaces import surface_segments
 
 
@@ -106,12 +106,8 @@ def gone_surfaces(depth: Tensor, earlier: Observation, T_ec: Tensor, cfg: Separa
     floor or the wall, and its surfaces run on into them."""
     past = seen_past(earlier.depth, depth, torch.linalg.inv(T_ec), earlier.intrinsics, cfg.geometric_threshold)
     surfaces = surface_segments(earlier.depth, earlier.intrinsics, cfg)
-    labels = surfaces.labels.long()
-    hits = torch.bincount(labels[past], minlength=surfaces.count + 1).double()
-    size = torch.bincount(labels.flatten(), minlength=surfaces.count + 1).double()
-    gone = hits >= cfg.ghost_share * size.clamp(min=1)
-    gone[0] = False
-    return lookup(depth, T_ec, earlier.intrinsics).values(gone[labels], False)
+    gone = covered_components(surfaces, past, cfg.ghost_share)[surfaces.labels.long()]
+    return lookup(depth, T_ec, earlier.intrinsics).values(gone, False)
 
 
 def seen_past(depth: Tensor, earlier_depth: Tensor, T_ec: Tensor, intrinsics: Intrinsics, margin: float) -> Tensor:

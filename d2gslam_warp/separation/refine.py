@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from d2gslam_warp.separation.components import Components, connected_components
+from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.evidence import Evidence
 
 
@@ -23,16 +23,6 @@ def depth_segments(depth: Tensor, max_step: float) -> Components:
     """The depth-continuous segments of a frame: 4-connected regions of valid depth ``depth``
     [H, W] (metres, 0 = none) whose neighbours differ by at most ``max_step`` of the nearer depth."""
     return connected_components(depth > 0, 4, depth, max_step, measure=False)
-
-
-def segments_covered(segments: Components, region: Tensor, min_share: float) -> Tensor:
-    """[K + 1] bool: label 1..K has at least ``min_share`` of its pixels in ``region`` [H, W] bool;
-    label 0 False."""
-    hits = torch.bincount(segments.labels.long()[region], minlength=segments.count + 1).double()
-    area = torch.cat([hits.new_ones(1), segments.area.double().clamp(min=1)])
-    covered = hits / area >= min_share
-    covered[0] = False
-    return covered
 
 
 def grow_carried(carried: Tensor, depth: Tensor, max_step: float, min_share: float) -> Tensor:
@@ -45,7 +35,7 @@ def carried_segments(carried: Tensor, depth: Tensor, max_step: float, min_share:
     """The depth segments of ``depth`` and [H, W] bool the union of those of which at least
     ``min_share`` is in the ``carried`` [H, W] bool mask."""
     segments = depth_segments(depth, max_step)
-    return segments, segments_covered(segments, carried, min_share)[segments.labels.long()]
+    return segments, covered_components(segments, carried, min_share)[segments.labels.long()]
 
 
 def prompt_pixels(points_xy: Tensor, shape: torch.Size) -> Tensor:
