@@ -16,6 +16,7 @@ in a fixed order.
 
 import numpy as np
 
+from d2gslam_warp.data.synthetic.raycast import pixel_directions
 from d2gslam_warp.data.synthetic.scene import (
     Mover,
     axis_angle_matrices,
@@ -54,12 +55,10 @@ no depth by that much and leaves the detector nothing to find."""
 def camera_points(depth: np.ndarray, intrinsics: Intrinsics, step: int = 4) -> np.ndarray:
     """[M, 3] float64 camera-frame points of every ``step``-th pixel of ``depth`` [H, W] (metres)
     that has a reading."""
-    v, u = np.mgrid[0:intrinsics.height:step, 0:intrinsics.width:step]
-    z = depth[v, u].astype(np.float64)
+    directions = pixel_directions(intrinsics).reshape(intrinsics.height, intrinsics.width, 3)[::step, ::step]
+    z = depth[::step, ::step].astype(np.float64)
     ok = z > 0
-    x = (u[ok] - intrinsics.cx) / intrinsics.fx * z[ok]
-    y = (v[ok] - intrinsics.cy) / intrinsics.fy * z[ok]
-    return np.stack([x, y, z[ok]], axis=1)
+    return directions[ok] * z[ok][:, None]
 
 
 def support_plane(rng: np.random.Generator, depth: np.ndarray,
