@@ -24,10 +24,9 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from d2gslam_warp.config import SeparationConfig
-from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import expected_depth
-from d2gslam_warp.separation.carry import lookup
+from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.surfaces import surface_segments
 
@@ -95,27 +94,28 @@ def in_front_of_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
     return (expected > 0) & in_front_of(depth, expected, margin)
 
 
-def gone_surfaces(depth: Tensor, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Tensor:
-    """[H, W] bool pixels of the current frame (depth ``depth`` [H, W], metres) that land, through
-    ``T_ec`` [4, 4] (current camera -> earlier camera), on a surface of the ``earlier`` frame that
-    has gone: the current frame sees past at least ``separation.ghost_share`` of the surface's
-    pixels, by more than ``separation.geometric_threshold``. Such a surface was a mover; the static
-    map may still hold it where it was (a ghost: frame 0 is mapped whole), and where the mover
-    still overlaps that place the frame agrees with the map, which shows nothing. The earlier
-    frame's own surfaces, not the render's: a render blurs the crease where a mover meets the
-    floor or the wall, and its surfaces run on into them."""
-    past = seen_past(earlier.depth, depth, torch.linalg.inv(T_ec), earlier.intrinsics, cfg.geometric_threshold)
+def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Tensor:
+    """[H, W] bool pixels of the current frame (depth ``depth`` [H, W], metres) that land
+    (``landing``: ``carry.lookup`` of ``depth`` through ``T_ec`` [4, 4], current camera -> earlier
+    camera) on a surface of the ``earlier`` frame that has gone: the current frame sees past at
+    least ``separation.ghost_share`` of the surface's pixels, by more than
+    ``separation.geometric_threshold``. Such a surface was a mover; the static map may still hold
+    it where it was (a ghost: frame 0 is mapped whole), and where the mover still overlaps that
+    place the frame agrees with the map, which shows nothing. The earlier frame's own surfaces,
+    not the render's: a render blurs the crease where a mover meets the floor or the wall, and its
+    surfaces run on into them."""
+    back = lookup(earlier.depth, torch.linalg.inv(T_ec), earlier.intrinsics)
+    past = seen_past(back, depth, cfg.geometric_threshold)
     surfaces = surface_segments(earlier.depth, earlier.intrinsics, cfg)
     gone = covered_components(surfaces, past, cfg.ghost_share)[surfaces.labels.long()]
-    return lookup(depth, T_ec, earlier.intrinsics).values(gone, False)
+    return landing.values(gone, False)
 
 
-def seen_past(depth: Tensor, earlier_depth: Tensor, T_ec: Tensor, intrinsics: Intrinsics, margin: float) -> Tensor:
-    """[H, W] bool pixels of ``depth`` [H, W] (the current frame's, metres) that an earlier frame
-    saw past: nearer, along its camera's axis, by more than ``margin`` metres than everything it
-    saw (``earlier_depth`` [H, W], metres, 0 = none) within one pixel of where the pixel lands
-    (``T_ec`` [4, 4]: current camera -> its camera; ``intrinsics``: the camera of both)."""
-    landing = lookup(depth, T_ec, intrinsics)
+def seen_past(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels of the current frame that an earlier frame saw past: nearer, along its
+    camera's axis, by more than ``margin`` metres than everything it saw (``earlier_depth``
+    [H, W], metres, 0 = none) within one pixel of where the pixel lands (``landing``:
+    ``carry.lookup`` of the current depth into the earlier camera)."""
     nearest = landing.values(nearest_around(earlier_depth), float("inf"))
     return landing.inside & torch.isfinite(nearest) & (landing.z < nearest - margin)
 

@@ -19,7 +19,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.boxes import Boxes
-from d2gslam_warp.separation.carry import lookup
+from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.evidence import gone_surfaces, in_front_of_map, map_depth, motion_evidence, seen_past
@@ -105,12 +105,12 @@ class Carried:
     seen_before: Tensor
 
 
-def carried_on(obs: Observation, held: MotionMask, T_pc: Tensor, cfg: SeparationConfig, fresh: Tensor,
+def carried_on(obs: Observation, held: MotionMask, landing: Lookup, cfg: SeparationConfig, fresh: Tensor,
                radius: int) -> Carried:
-    """Carry ``held`` into ``obs`` (``carry.py``): the depth segments at least ``carry_share``
-    covered by live held pixels (younger than ``hold_frames``, seen in ``confirm_frames`` frames),
-    dilated by ``radius``, less ``fresh`` [H, W] bool, stay masked."""
-    landing = lookup(obs.depth, T_pc, obs.intrinsics)
+    """Carry ``held`` into ``obs`` (``carry.py``; ``landing``: where ``obs``'s pixels land in the
+    previous frame, ``carry.lookup``): the depth segments at least ``carry_share`` covered by live
+    held pixels (younger than ``hold_frames``, seen in ``confirm_frames`` frames), dilated by
+    ``radius``, less ``fresh`` [H, W] bool, stay masked."""
     carried_age = landing.values(held.age, UNMASKED)
     seen_before = landing.values(held.seen, 0)
     live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames)
@@ -183,10 +183,13 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
     with stage("refiner"):
         expected = map_depth(depth_render, alpha, cfg.min_alpha)
         in_front = in_front_of_map(obs.depth, expected, cfg.front_margin)
-        ghosts = (torch.zeros_like(in_front) if reference is None
-                  else gone_surfaces(obs.depth, reference.obs, reference.T_rc, cfg))
-        earlier = [(previous, T_pc)] + ([] if reference is None else [(reference.obs, reference.T_rc)])
-        passed = [seen_past(obs.depth, frame.depth, T_ec, k, cfg.geometric_threshold) for frame, T_ec in earlier]
+        to_previous = lookup(obs.depth, T_pc, k)
+        passed = [seen_past(to_previous, previous.depth, cfg.geometric_threshold)]
+        ghosts = torch.zeros_like(in_front)
+        if reference is not None:
+            to_reference = lookup(obs.depth, reference.T_rc, k)
+            passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
+            ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
         evidence = motion_evidence(in_front, expected > 0, ghosts, passed, surface_segments(obs.depth, k, cfg))
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, confirmed | kept, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
@@ -196,7 +199,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         seen = moving.to(torch.uint8)
     if held is not None:
         with stage("carry"):
-            carried = carried_on(obs, held, T_pc, cfg, moving, radius)
+            carried = carried_on(obs, held, to_previous, cfg, moving, radius)
             seen = torch.where(moving, carried.seen_before.clamp(max=254) + 1, carried.seen)
             moving = moving | carried.stale
             age = torch.minimum(age, carried.age)

@@ -7,6 +7,7 @@ from planar_scene import K, planar_scene
 
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.observation import Observation
+from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.evidence import (Evidence, gone_surfaces, in_front_of_map, map_depth, motion_evidence,
                                               seen_past)
 from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts
@@ -43,7 +44,8 @@ def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor |
     in_front = in_front_of_map(depth, expected, cfg.front_margin)
     identity = torch.eye(4, device=depth.device)
     ghosts = (torch.zeros_like(in_front) if reference is None
-              else gone_surfaces(depth, Observation(0, 0.0, None, reference, K), identity, cfg))
+              else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
+                                 cfg))
     return motion_evidence(in_front, expected > 0, ghosts, list(seen), surface_segments(depth, K, cfg))
 
 
@@ -162,9 +164,10 @@ def test_a_surface_of_an_earlier_frame_seen_past_has_gone(device):
     cfg = SeparationConfig()
     identity = torch.eye(4, device=device)
     reference = Observation(0, 0.0, None, earlier, K)
-    gone = gone_surfaces(depth, reference, identity, cfg)
+    gone = gone_surfaces(depth, lookup(depth, identity, K), reference, identity, cfg)
     assert scores(gone, old["box"].to(device))[0] > 0.95
-    assert not gone_surfaces(depth, Observation(0, 0.0, None, depth, K), identity, cfg).any()
+    assert not gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, depth, K), identity,
+                             cfg).any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -204,7 +207,7 @@ def test_depth_seen_past_is_evidence_where_the_map_has_nothing(device):
     before, _ = planar_scene(("box",))
     now, before = now.to(device), before.to(device)
     crate = masks["crate"].to(device)
-    seen = seen_past(now, before, torch.eye(4, device=device), K, 0.05)
+    seen = seen_past(lookup(now, torch.eye(4, device=device), K), before, 0.05)
     assert torch.equal(seen, crate)
     evidence = evidence_of(now, now, torch.zeros_like(now), [seen])
     assert torch.equal(evidence.moving, crate)
@@ -220,8 +223,9 @@ def test_an_edge_misregistered_by_a_pixel_is_no_evidence(device):
     depth = depth.to(device)
     crate = masks["crate"].to(device)
     identity = torch.eye(4, device=device)
-    assert not seen_past(depth, torch.roll(depth, 1, 1), identity, K, 0.05).any()
-    seen = seen_past(depth, torch.roll(depth, 3, 1), identity, K, 0.05)
+    landing = lookup(depth, identity, K)
+    assert not seen_past(landing, torch.roll(depth, 1, 1), 0.05).any()
+    seen = seen_past(landing, torch.roll(depth, 3, 1), 0.05)
     leading = crate & ~torch.roll(crate, 2, 1)
     assert torch.equal(seen, leading)
 
