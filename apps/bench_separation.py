@@ -91,10 +91,15 @@ def separation_config(args) -> SeparationConfig:
 
 
 def bench(args) -> dict:
+    """The benchmark's result; the generated scenes live in a temporary folder removed afterwards."""
+    with tempfile.TemporaryDirectory(prefix="bench_separation_") as work:
+        return bench_in(args, Path(work))
+
+
+def bench_in(args, work: Path) -> dict:
     width, height = parse_size(args.size)
     if args.frames < MIN_FRAMES:
         raise InputError(f"--frames: at least {MIN_FRAMES} (the first {WARMUP} are warm-up), got {args.frames}")
-    work = Path(tempfile.mkdtemp(prefix="bench_separation_"))
     if args.insert:
         if args.case not in INSERT_CASES:
             raise InputError(f"--case: with --insert one of {', '.join(INSERT_CASES)}, got {args.case!r}")

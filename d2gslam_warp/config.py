@@ -182,10 +182,11 @@ class SeparationConfig:
                            "previous frame's mask are prompts even when the detector is quiet (a slow mover "
                            "can shift too little between two frames to be detected).", 10)
     evidence_share: float = doc("A surface carries motion evidence when at least this share of its pixels that could "
-                                "show it (covered by the static map, or with evidence) have it: nearer than the map's "
-                                "render by more than front_margin, or than the previous or reference frame saw along "
-                                "the ray by more than geometric_threshold. A prompt grows only over such surfaces and "
-                                "pixels; every segmenter's mask regions must pass the same test.", 0.5)
+                                "show it (covered by the static map, not behind it and not on a gone surface, or with "
+                                "evidence) have it: nearer than the map's render by more than front_margin, or than "
+                                "the previous or reference frame saw along the ray by more than geometric_threshold. "
+                                "A prompt grows only over such surfaces and pixels; every segmenter's mask regions "
+                                "must pass the same test.", 0.4)
     ghost_share: float = doc("A surface of the reference frame has gone (a mover, which the static map may still hold "
                              "where it was) when the frame sees past at least this share of it by more than "
                              "geometric_threshold; where the frame lands on it, agreeing with the map is no sign of "

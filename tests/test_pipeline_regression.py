@@ -5,8 +5,10 @@ sequences: the 64x48 synthetic mover sequence (seed 1, 30 frames), the 64x48 sta
 (seed 0, 60 frames, no movers) and the real TUM clip at ``--scale 0.1``, each with the step counts
 of ``OPTIONS``. It was recorded at 06e961a (before the pipeline became stage objects, which kept
 it bit for bit), again when the motion masks became evidence-based and again when the evidence
-learnt of gone surfaces (and surface normals became one-sided), the last change that meant to
-change results (``git log tests/fixtures/pipeline_reference.json`` names the commit).
+learnt of gone surfaces (and surface normals became one-sided), and again when pixels seen behind
+the map stopped counting as able to show evidence and the background a mover uncovers stopped
+being carried, the last change that meant to change results (``git log
+tests/fixtures/pipeline_reference.json`` names the commit).
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

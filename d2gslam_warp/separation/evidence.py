@@ -13,8 +13,9 @@ depth continuity with a pixel that has evidence. A surface (``surfaces.py``) car
 least ``separation.evidence_share`` of its pixels that could show it (covered by the map, or with
 evidence) do. Every segmenter's masks go through this test: a mask region without evidence of its
 own is static, however it was prompted. Pixels on a surface of the reference frame that has gone
-since (``gone_surfaces``: a mover, perhaps still in the map where it was) could show evidence
-only by being in front of the map.
+since (``gone_surfaces``: a mover, perhaps still in the map where it was), and pixels the frame
+sees behind the map (``behind_map``: the map holds something there that is not), could show
+evidence only by being in front of the map.
 """
 
 from dataclasses import dataclass
@@ -73,6 +74,12 @@ def nearest_around(depth: Tensor) -> Tensor:
     return -F.max_pool2d(-valid[None, None], 3, stride=1, padding=1)[0, 0]
 
 
+def farthest_around(depth: Tensor) -> Tensor:
+    """[H, W] the largest depth of ``depth`` [H, W] (metres, 0 = none) in each pixel's 3 x 3
+    neighbourhood; 0 where there is none."""
+    return F.max_pool2d(depth[None, None], 3, stride=1, padding=1)[0, 0]
+
+
 def in_front_of(depth: Tensor, reference: Tensor, margin: float) -> Tensor:
     """[H, W] bool pixels of ``depth`` [H, W] nearer by more than ``margin`` metres than everything
     within one pixel in ``reference`` [H, W] (metres, 0 = none, on the same pixel grid)."""
@@ -92,6 +99,14 @@ def in_front_of_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
     than ``margin`` metres than the map's ``expected`` depth [H, W] (``map_depth``) anywhere within
     one pixel where it covers (``in_front_of``)."""
     return (expected > 0) & in_front_of(depth, expected, margin)
+
+
+def behind_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels the static map covers with observed depth ``depth`` [H, W] farther by
+    more than ``margin`` metres than the map's ``expected`` depth [H, W] (``map_depth``) anywhere
+    within one pixel: the map holds something there that the frame sees past (a mover mapped
+    where it was, or a map error), so it tells nothing about what the pixel shows."""
+    return (expected > 0) & (depth > farthest_around(expected) + margin)
 
 
 def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Tensor:
@@ -120,6 +135,16 @@ def seen_past(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor:
     return landing.inside & torch.isfinite(nearest) & (landing.z < nearest - margin)
 
 
+def seen_behind(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels of the current frame behind what an earlier frame saw: farther, along
+    its camera's axis, by more than ``margin`` metres than everything it saw (``earlier_depth``
+    [H, W], metres, 0 = none) within one pixel of where the pixel lands (``landing``:
+    ``carry.lookup`` of the current depth into the earlier camera). Something stood in front of
+    them then: they are what a mover has uncovered since."""
+    farthest = landing.values(farthest_around(earlier_depth), 0.0)
+    return landing.inside & (farthest > 0) & (landing.z > farthest + margin)
+
+
 def motion_evidence(in_front: Tensor, covered: Tensor, ghosts: Tensor, seen: list[Tensor],
                     surfaces: Components) -> Evidence:
     """The evidence of a frame.
@@ -127,8 +152,9 @@ def motion_evidence(in_front: Tensor, covered: Tensor, ghosts: Tensor, seen: lis
     Args:
         in_front: [H, W] bool pixels nearer than the static map's render (``in_front_of_map``).
         covered: [H, W] bool pixels the static map covers.
-        ghosts: [H, W] bool pixels on a surface that has gone (``gone_surfaces``), where the map
-            may render a ghost: they could show evidence only by being in front of it.
+        ghosts: [H, W] bool pixels where the map may render what is no longer there: on a
+            surface that has gone (``gone_surfaces``) or behind the map (``behind_map``). They
+            could show evidence only by being in front of it.
         seen: [H, W] bool masks of the pixels earlier frames saw past (``seen_past``).
         surfaces: the frame's smooth surfaces.
     """

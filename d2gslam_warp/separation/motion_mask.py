@@ -22,7 +22,15 @@ from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.evidence import gone_surfaces, in_front_of_map, map_depth, motion_evidence, seen_past
+from d2gslam_warp.separation.evidence import (
+    behind_map,
+    gone_surfaces,
+    in_front_of_map,
+    map_depth,
+    motion_evidence,
+    seen_behind,
+    seen_past,
+)
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
 from d2gslam_warp.separation.refine import carried_segments, dilate
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
@@ -105,15 +113,18 @@ class Carried:
     seen_before: Tensor
 
 
-def carried_on(obs: Observation, held: MotionMask, landing: Lookup, cfg: SeparationConfig, fresh: Tensor,
-               radius: int) -> Carried:
+def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_depth: Tensor, cfg: SeparationConfig,
+               fresh: Tensor, radius: int) -> Carried:
     """Carry ``held`` into ``obs`` (``carry.py``; ``landing``: where ``obs``'s pixels land in the
-    previous frame, ``carry.lookup``): the depth segments at least ``carry_share`` covered by live
-    held pixels (younger than ``hold_frames``, seen in ``confirm_frames`` frames), dilated by
+    previous frame, ``carry.lookup``; ``previous_depth`` [H, W]: that frame's depth, metres): the
+    depth segments at least ``carry_share`` covered by live held pixels (younger than
+    ``hold_frames``, seen in ``confirm_frames`` frames, and not behind the previous frame's surface
+    by more than ``front_margin``: the background a mover uncovers is not the mover), dilated by
     ``radius``, less ``fresh`` [H, W] bool, stay masked."""
     carried_age = landing.values(held.age, UNMASKED)
     seen_before = landing.values(held.seen, 0)
-    live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames)
+    uncovered = seen_behind(landing, previous_depth, cfg.front_margin)
+    live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames) & ~uncovered
     segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
     labels = segments.labels.long()
     youngest = torch.full((segments.count + 1,), UNMASKED, dtype=torch.int16, device=labels.device)
@@ -190,6 +201,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
             ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
+        ghosts = ghosts | behind_map(obs.depth, expected, cfg.front_margin)
         evidence = motion_evidence(in_front, expected > 0, ghosts, passed, surface_segments(obs.depth, k, cfg))
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, confirmed | kept, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
@@ -199,7 +211,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         seen = moving.to(torch.uint8)
     if held is not None:
         with stage("carry"):
-            carried = carried_on(obs, held, to_previous, cfg, moving, radius)
+            carried = carried_on(obs, held, to_previous, previous.depth, cfg, moving, radius)
             seen = torch.where(moving, carried.seen_before.clamp(max=254) + 1, carried.seen)
             moving = moving | carried.stale
             age = torch.minimum(age, carried.age)

@@ -10,7 +10,8 @@ from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.eval.masks import mask_scores
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
-from d2gslam_warp.separation.motion_mask import UNMASKED, MotionMask, motion_mask
+from d2gslam_warp.separation.carry import lookup
+from d2gslam_warp.separation.motion_mask import UNMASKED, MotionMask, carried_on, motion_mask
 from d2gslam_warp.separation.segmenter import GeometricSegmenter
 
 
@@ -120,3 +121,32 @@ def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
             assert torch.equal(result.seen, held.seen)
         else:
             assert not result.masked
+
+
+def test_the_background_a_mover_uncovers_is_not_carried():
+    """The previous frame's mask is the box (1.5 m, rows 10..29, columns 10..29), which hid the
+    right part of a board (2.5 m, columns 6..15) before a wall at 3 m; now the box is at columns
+    16..35 (moving right, absorbed by the map: no evidence of its own). 60 % of the board lands
+    under the held mask, above carry_share, but behind the box that stood there: the board is
+    not the mover and is not carried. The box, 70 % under the held mask, is."""
+    from d2gslam_warp.geometry.camera import Intrinsics
+
+    k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
+    board = torch.zeros(48, 64, dtype=torch.bool)
+    board[10:30, 6:16] = True
+    before = torch.full((48, 64), 3.0)
+    before[board] = 2.5
+    before[10:30, 10:30] = 1.5
+    now = torch.full((48, 64), 3.0)
+    now[board] = 2.5
+    now[10:30, 16:36] = 1.5
+    held = before < 2.0
+    box = now < 2.0
+    cfg = SeparationConfig()
+    obs = Observation(1, 0.0, torch.zeros(48, 64, 3), now, k)
+    landing = lookup(now, torch.eye(4), k)
+    assert float((landing.values(held, False) & board).sum() / board.sum()) >= cfg.carry_share
+    held_mask = MotionMask(held, True, 0, True, torch.where(held, 0, UNMASKED).to(torch.uint8),
+                           torch.where(held, cfg.confirm_frames, 0).to(torch.uint8))
+    carried = carried_on(obs, held_mask, landing, before, cfg, torch.zeros_like(held), 0)
+    assert torch.equal(carried.stale, box)

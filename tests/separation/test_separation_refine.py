@@ -8,8 +8,16 @@ from planar_scene import K, planar_scene
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.separation.carry import lookup
-from d2gslam_warp.separation.evidence import (Evidence, gone_surfaces, in_front_of_map, map_depth, motion_evidence,
-                                              seen_past)
+from d2gslam_warp.separation.evidence import (
+    Evidence,
+    behind_map,
+    gone_surfaces,
+    in_front_of_map,
+    map_depth,
+    motion_evidence,
+    seen_behind,
+    seen_past,
+)
 from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts
 from d2gslam_warp.separation.surfaces import surface_segments
 
@@ -35,9 +43,10 @@ def scene(device: str):
 def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor | None = None,
                 seen: list[torch.Tensor] = (), reference: torch.Tensor | None = None) -> Evidence:
     """The motion evidence of a planar-scene frame against a static map rendering ``static``
-    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen``, and with
-    ``reference`` (depth of an earlier frame at the same pose) the pixels on its gone surfaces
-    (``gone_surfaces``) excluded from the known pixels."""
+    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen``; the pixels behind the
+    map (``behind_map``) and, with ``reference`` (depth of an earlier frame at the same pose), those
+    on its gone surfaces (``gone_surfaces``) are excluded from the known pixels, as in
+    ``motion_mask``."""
     alpha = torch.ones_like(depth) if alpha is None else alpha
     cfg = SeparationConfig()
     expected = map_depth(static * alpha, alpha, cfg.min_alpha)
@@ -46,6 +55,7 @@ def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor |
     ghosts = (torch.zeros_like(in_front) if reference is None
               else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
                                  cfg))
+    ghosts = ghosts | behind_map(depth, expected, cfg.front_margin)
     return motion_evidence(in_front, expected > 0, ghosts, list(seen), surface_segments(depth, K, cfg))
 
 
@@ -168,6 +178,46 @@ def test_a_surface_of_an_earlier_frame_seen_past_has_gone(device):
     assert scores(gone, old["box"].to(device))[0] > 0.95
     assert not gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, depth, K), identity,
                              cfg).any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_mover_behind_a_ghost_is_taken_whole(device):
+    """A wall at 3 m; the box now at 1.8 m (rows 10..29, columns 20..39); the map holds the wall
+    and, in front of the box's right part, a ghost at 1.5 m (columns 28..49: another mover,
+    mapped where it was). The frame sees the box's right part 0.3 m behind the ghost: that part
+    shows nothing, so the box's face carries evidence only by its left part, in front of the
+    wall (7 of 20 columns: below evidence_share). Pixels behind the map count for nothing: the
+    face is taken whole. The wall the ghost hides, seen behind it, grows nothing."""
+    depth = torch.full((40, 60), 3.0, device=device)
+    depth[10:30, 20:40] = 1.8
+    mapped = torch.full_like(depth, 3.0)
+    mapped[10:30, 28:50] = 1.5
+    box = depth < 2.0
+    behind = behind_map(depth, mapped, SeparationConfig().front_margin)
+    expected_behind = torch.zeros_like(box)
+    expected_behind[11:29, 29:49] = True
+    assert torch.equal(behind, expected_behind)
+    evidence = evidence_of(depth, mapped)
+    assert float((evidence.moving & box).sum() / box.sum()) < 0.5
+    assert torch.equal(grow([[22.0, 20.0]], evidence, depth), box)
+    assert not grow([[45.0, 20.0]], evidence, depth).any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_what_a_mover_uncovered_is_seen_behind(device):
+    """The earlier frame (same camera) saw the box at columns 10..29; now it is at 16..35. The
+    wall pixels it uncovered are behind what the earlier frame saw, one pixel in from the box's old
+    edges (rows 11..28, columns 11..15); the box itself, the wall elsewhere and a frame identical to
+    the earlier one are not."""
+    before = torch.full((40, 60), 3.0, device=device)
+    before[10:30, 10:30] = 1.5
+    now = torch.full_like(before, 3.0)
+    now[10:30, 16:36] = 1.5
+    landing = lookup(now, torch.eye(4, device=device), K)
+    uncovered = torch.zeros_like(now, dtype=torch.bool)
+    uncovered[11:29, 11:16] = True
+    assert torch.equal(seen_behind(landing, before, 0.05), uncovered)
+    assert not seen_behind(lookup(before, torch.eye(4, device=device), K), before, 0.05).any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
