@@ -38,8 +38,9 @@ class Evidence:
 
     Attributes:
         moving: [H, W] bool pixels with evidence of their own (module docstring).
-        known: [H, W] bool pixels that could show evidence: covered by the static map where no
-            surface has gone (``gone_surfaces``), or in ``moving``.
+        known: [H, W] bool pixels that could show evidence: covered by the static map, not
+            behind it (``behind_map``) and not on a surface that has gone (``gone_surfaces``), or
+            in ``moving``.
         surfaces: the frame's smooth surfaces (``surfaces.surface_segments``).
     """
 
@@ -145,20 +146,24 @@ def seen_behind(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor
     return landing.inside & (farthest > 0) & (landing.z > farthest + margin)
 
 
-def motion_evidence(in_front: Tensor, covered: Tensor, ghosts: Tensor, seen: list[Tensor],
+def motion_evidence(depth: Tensor, expected: Tensor, margin: float, gone: Tensor, seen: list[Tensor],
                     surfaces: Components) -> Evidence:
     """The evidence of a frame.
 
     Args:
-        in_front: [H, W] bool pixels nearer than the static map's render (``in_front_of_map``).
-        covered: [H, W] bool pixels the static map covers.
-        ghosts: [H, W] bool pixels where the map may render what is no longer there: on a
-            surface that has gone (``gone_surfaces``) or behind the map (``behind_map``). They
-            could show evidence only by being in front of it.
+        depth: [H, W] float32 the frame's depth, metres, 0 = none.
+        expected: [H, W] the static map's expected depth where it covers a pixel, 0 elsewhere
+            (``map_depth``).
+        margin: ``separation.front_margin``, metres: pixels nearer than the map by more than this
+            have evidence (``in_front_of_map``); pixels farther than it by more than this
+            (``behind_map``) could show evidence only by being in front of it.
+        gone: [H, W] bool pixels on a surface that has gone (``gone_surfaces``), where the map may
+            render a ghost: they too could show evidence only by being in front of it.
         seen: [H, W] bool masks of the pixels earlier frames saw past (``seen_past``).
         surfaces: the frame's smooth surfaces.
     """
-    moving = in_front & covered
+    moving = in_front_of_map(depth, expected, margin)
     for past in seen:
         moving = moving | past
-    return Evidence(moving, (covered & ~ghosts) | moving, surfaces)
+    blind = gone | behind_map(depth, expected, margin)
+    return Evidence(moving, ((expected > 0) & ~blind) | moving, surfaces)

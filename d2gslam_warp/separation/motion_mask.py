@@ -22,15 +22,7 @@ from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.evidence import (
-    behind_map,
-    gone_surfaces,
-    in_front_of_map,
-    map_depth,
-    motion_evidence,
-    seen_behind,
-    seen_past,
-)
+from d2gslam_warp.separation.evidence import gone_surfaces, map_depth, motion_evidence, seen_behind, seen_past
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
 from d2gslam_warp.separation.refine import carried_segments, dilate
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
@@ -193,16 +185,15 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
     with stage("refiner"):
         expected = map_depth(depth_render, alpha, cfg.min_alpha)
-        in_front = in_front_of_map(obs.depth, expected, cfg.front_margin)
         to_previous = lookup(obs.depth, T_pc, k)
         passed = [seen_past(to_previous, previous.depth, cfg.geometric_threshold)]
-        ghosts = torch.zeros_like(in_front)
+        gone = torch.zeros_like(obs.depth, dtype=torch.bool)
         if reference is not None:
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
-            ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
-        ghosts = ghosts | behind_map(obs.depth, expected, cfg.front_margin)
-        evidence = motion_evidence(in_front, expected > 0, ghosts, passed, surface_segments(obs.depth, k, cfg))
+            gone = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
+        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, gone, passed,
+                                   surface_segments(obs.depth, k, cfg))
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, confirmed | kept, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
         radius = length_at_resolution(cfg.dilation, k.width, k.height)

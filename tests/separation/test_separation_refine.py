@@ -43,20 +43,17 @@ def scene(device: str):
 def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor | None = None,
                 seen: list[torch.Tensor] = (), reference: torch.Tensor | None = None) -> Evidence:
     """The motion evidence of a planar-scene frame against a static map rendering ``static``
-    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen``; the pixels behind the
-    map (``behind_map``) and, with ``reference`` (depth of an earlier frame at the same pose), those
-    on its gone surfaces (``gone_surfaces``) are excluded from the known pixels, as in
-    ``motion_mask``."""
+    (alpha 1, or ``alpha``), with the pixels earlier frames saw past ``seen`` and, with ``reference``
+    (depth of an earlier frame at the same pose), the pixels on its gone surfaces
+    (``gone_surfaces``), built as ``motion_mask`` builds it."""
     alpha = torch.ones_like(depth) if alpha is None else alpha
     cfg = SeparationConfig()
     expected = map_depth(static * alpha, alpha, cfg.min_alpha)
-    in_front = in_front_of_map(depth, expected, cfg.front_margin)
     identity = torch.eye(4, device=depth.device)
-    ghosts = (torch.zeros_like(in_front) if reference is None
-              else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
-                                 cfg))
-    ghosts = ghosts | behind_map(depth, expected, cfg.front_margin)
-    return motion_evidence(in_front, expected > 0, ghosts, list(seen), surface_segments(depth, K, cfg))
+    gone = (torch.zeros_like(depth, dtype=torch.bool) if reference is None
+            else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
+                               cfg))
+    return motion_evidence(depth, expected, cfg.front_margin, gone, list(seen), surface_segments(depth, K, cfg))
 
 
 def scores(grown: torch.Tensor, truth: torch.Tensor) -> tuple[float, float]:
