@@ -7,7 +7,10 @@ detector's) nearer than the previous frame's or the reference frame's depth wher
 in it (a pose error over the reference frame's baseline shifts whole surfaces by centimetres).
 Nearer than everything within one pixel of there, so that a static depth edge misregistered by
 a pixel (pose or render error, rounding) gives no evidence on its near side, while a mover that
-has moved by more than that does. Seeing past where something was is no such
+has moved by more than that does. Only pixels in a 3 x 3 block of such pixels count: a depth
+edge misregistered by more than a pixel, or the sensor's mixed pixels along it, give strips one
+or two pixels thin (on the real fr1/xyz clip at its true poses, along far edges at the top of the
+image). Seeing past where something was is no such
 evidence (it is the background a mover uncovered, or a surface the map has to forget); neither is
 depth continuity with a pixel that has evidence. A surface (``surfaces.py``) carries evidence when at
 least ``separation.evidence_share`` of its pixels that could show it (covered by the map, or with
@@ -15,7 +18,9 @@ evidence) do. Every segmenter's masks go through this test: a mask region withou
 own is static, however it was prompted. Pixels on a surface of the reference frame that has gone
 since (``gone_surfaces``: a mover, perhaps still in the map where it was), and pixels the frame
 sees behind the map (``behind_map``: the map holds something there that is not), could show
-evidence only by being in front of the map.
+evidence only by being in front of the map; those at the gone surface's own depth, inside it, are
+the mover still overlapping where it was (``Ghosts.still``), which is evidence: a static surface
+there would be the gone one.
 """
 
 from dataclasses import dataclass
@@ -62,6 +67,16 @@ class Evidence:
         """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``)."""
         return (self.share(self.surfaces) >= min_share)[self.surfaces.labels.long()]
 
+    def evident(self, min_share: float, min_pixels: int) -> Tensor:
+        """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``) on more than
+        ``min_pixels`` pixels: a mover by its own evidence, however little it moves between frames
+        (a seed of the growth without a prompt)."""
+        labels = self.surfaces.labels.long()
+        hits = torch.bincount(labels[self.moving], minlength=self.surfaces.count + 1)
+        keep = (self.share(self.surfaces) >= min_share) & (hits > min_pixels)
+        keep[0] = False
+        return keep[labels]
+
     def test(self, mask: Tensor, min_share: float) -> Tensor:
         """[H, W] bool the 8-connected regions of ``mask`` [H, W] bool that carry evidence."""
         regions = connected_components(mask, 8, measure=False)
@@ -88,6 +103,18 @@ def in_front_of(depth: Tensor, reference: Tensor, margin: float) -> Tensor:
     return (depth > 0) & torch.isfinite(nearest) & (depth < nearest - margin)
 
 
+def eroded(mask: Tensor) -> Tensor:
+    """[H, W] bool the pixels of ``mask`` [H, W] bool whose 3 x 3 neighbourhood lies in it (pixels
+    off the image count as in it)."""
+    return F.max_pool2d((~mask)[None, None].float(), 3, stride=1, padding=1)[0, 0] == 0
+
+
+def in_blocks(mask: Tensor) -> Tensor:
+    """[H, W] bool the pixels of ``mask`` [H, W] bool that lie in a 3 x 3 block of it (an
+    opening): strips one or two pixels thin drop out."""
+    return F.max_pool2d(eroded(mask)[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
+
+
 def map_depth(rendered_depth: Tensor, alpha: Tensor, min_alpha: float) -> Tensor:
     """[H, W] the static map's expected depth (metres) where it covers a pixel (alpha [H, W] above
     ``min_alpha``), 0 elsewhere; ``rendered_depth`` [H, W] is the alpha-weighted render."""
@@ -110,21 +137,46 @@ def behind_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
     return (expected > 0) & (depth > farthest_around(expected) + margin)
 
 
-def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Tensor:
-    """[H, W] bool pixels of the current frame (depth ``depth`` [H, W], metres) that land
-    (``landing``: ``carry.lookup`` of ``depth`` through ``T_ec`` [4, 4], current camera -> earlier
-    camera) on a surface of the ``earlier`` frame that has gone: the current frame sees past at
-    least ``separation.ghost_share`` of the surface's pixels, by more than
+@dataclass
+class Ghosts:
+    """Where the current frame lands on surfaces of an earlier frame that have gone (``gone_surfaces``).
+
+    Attributes:
+        gone: [H, W] bool pixels landing on such a surface: the mover where it still overlaps
+            its old place, or what it uncovered there.
+        still: [H, W] bool those landing inside it (not on its one-pixel rim, where the floor or
+            wall it met lands too) within ``separation.front_margin`` of its depth: the mover still
+            overlapping where it was.
+    """
+
+    gone: Tensor
+    still: Tensor
+
+    @classmethod
+    def none(cls, depth: Tensor) -> "Ghosts":
+        """No gone surfaces (no earlier frame to compare with), for a frame of depth ``depth`` [H, W]."""
+        nothing = torch.zeros_like(depth, dtype=torch.bool)
+        return cls(nothing, nothing)
+
+
+def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Ghosts:
+    """The pixels of the current frame (depth ``depth`` [H, W], metres) that land (``landing``:
+    ``carry.lookup`` of ``depth`` through ``T_ec`` [4, 4], current camera -> earlier camera) on a
+    surface of the ``earlier`` frame that has gone: the current frame sees past at least
+    ``separation.ghost_share`` of the surface's pixels, by more than
     ``separation.geometric_threshold``. Such a surface was a mover; the static map may still hold
     it where it was (a ghost: frame 0 is mapped whole), and where the mover still overlaps that
-    place the frame agrees with the map, which shows nothing. The earlier frame's own surfaces,
-    not the render's: a render blurs the crease where a mover meets the floor or the wall, and its
-    surfaces run on into them."""
+    place the frame agrees with the map, which shows nothing, but lands on the gone surface at its
+    depth (``Ghosts.still``). The earlier frame's own surfaces, not the render's: a render blurs
+    the crease where a mover meets the floor or the wall, and its surfaces run on into them."""
     back = lookup(earlier.depth, torch.linalg.inv(T_ec), earlier.intrinsics)
     past = seen_past(back, depth, cfg.geometric_threshold)
     surfaces = surface_segments(earlier.depth, earlier.intrinsics, cfg)
     gone = covered_components(surfaces, past, cfg.ghost_share)[surfaces.labels.long()]
-    return landing.values(gone, False)
+    inside = eroded(gone)
+    there = landing.values(earlier.depth, 0.0)
+    still = landing.values(inside, False) & (there > 0) & ((landing.z - there).abs() <= cfg.front_margin)
+    return Ghosts(landing.values(gone, False), still)
 
 
 def seen_past(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor:
@@ -146,7 +198,7 @@ def seen_behind(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor
     return landing.inside & (farthest > 0) & (landing.z > farthest + margin)
 
 
-def motion_evidence(depth: Tensor, expected: Tensor, margin: float, gone: Tensor, seen: list[Tensor],
+def motion_evidence(depth: Tensor, expected: Tensor, margin: float, ghosts: Ghosts, seen: list[Tensor],
                     surfaces: Components) -> Evidence:
     """The evidence of a frame.
 
@@ -157,13 +209,15 @@ def motion_evidence(depth: Tensor, expected: Tensor, margin: float, gone: Tensor
         margin: ``separation.front_margin``, metres: pixels nearer than the map by more than this
             have evidence (``in_front_of_map``); pixels farther than it by more than this
             (``behind_map``) could show evidence only by being in front of it.
-        gone: [H, W] bool pixels on a surface that has gone (``gone_surfaces``), where the map may
-            render a ghost: they too could show evidence only by being in front of it.
+        ghosts: the pixels on surfaces that have gone (``gone_surfaces``), where the map may
+            render a ghost: they too could show evidence only by being in front of it, or by
+            being the mover still there (``Ghosts.still``, evidence).
         seen: [H, W] bool masks of the pixels earlier frames saw past (``seen_past``).
         surfaces: the frame's smooth surfaces.
     """
-    moving = in_front_of_map(depth, expected, margin)
+    moving = in_front_of_map(depth, expected, margin) | ghosts.still
     for past in seen:
         moving = moving | past
-    blind = gone | behind_map(depth, expected, margin)
+    moving = in_blocks(moving)
+    blind = ghosts.gone | behind_map(depth, expected, margin)
     return Evidence(moving, ((expected > 0) & ~blind) | moving, surfaces)

@@ -5,7 +5,9 @@ frame further back (``Reference``), and every segmenter's mask regions must carr
 of their own (``evidence.py``); coarse regions join the mask only where they touch the
 detector's regions, like the prompts, or are larger than the detector's area threshold (a mover
 the map sees in front of it, moving too slowly for the detector); either kind is also a seed the
-refiner grows from.
+refiner grows from, and so is every surface that carries evidence on more pixels than that
+threshold (``Evidence.evident``: a mover a few centimetres in front of the map, nearer than the
+coarse regions' tau_d, that moves too slowly for the detector).
 """
 
 from collections.abc import Callable
@@ -22,7 +24,7 @@ from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.evidence import gone_surfaces, map_depth, motion_evidence, seen_behind, seen_past
+from d2gslam_warp.separation.evidence import Ghosts, gone_surfaces, map_depth, motion_evidence, seen_behind, seen_past
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
 from d2gslam_warp.separation.refine import carried_segments, dilate
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
@@ -187,14 +189,15 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         expected = map_depth(depth_render, alpha, cfg.min_alpha)
         to_previous = lookup(obs.depth, T_pc, k)
         passed = [seen_past(to_previous, previous.depth, cfg.geometric_threshold)]
-        gone = torch.zeros_like(obs.depth, dtype=torch.bool)
+        ghosts = Ghosts.none(obs.depth)
         if reference is not None:
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
-            gone = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
-        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, gone, passed,
+            ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
+        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, ghosts, passed,
                                    surface_segments(obs.depth, k, cfg))
-        refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, confirmed | kept, evidence))
+        seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)
+        refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, seeds, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
         radius = length_at_resolution(cfg.dilation, k.width, k.height)
         moving = dilate(kept | refined, radius)

@@ -44,7 +44,9 @@ class Prompts:
         depth: [H, W] float32 metres, 0 = none.
         points_xy: [P, 2] float point prompts (x, y), pixels.
         boxes: box prompts (may be empty).
-        seeds: [H, W] bool the detector's regions (or the held mask) the prompts were confirmed by.
+        seeds: [H, W] bool the detector's regions (or the held mask) the prompts were confirmed by,
+            the coarse regions kept, and the surfaces with evidence on more than sigma_d pixels
+            (``Evidence.evident``).
         evidence: the frame's motion evidence (``evidence.py``).
     """
 

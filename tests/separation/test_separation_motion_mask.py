@@ -91,6 +91,33 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     assert not result.masked
 
 
+def test_a_mover_near_the_map_seeds_its_own_growth():
+    """A box 0.1 m in front of the wall the map holds (3 m; rows 10..24, columns 10..29): in front
+    of the map by more than front_margin, but by less than tau_d, so no coarse region; the
+    detector is quiet (previous frame identical) and a held mask elsewhere, on the wall, prompts
+    nothing. The box's face carries evidence on 300 pixels, more than sigma_d (4 px at 64x48): it
+    seeds its own growth and is masked whole. With sigma_d above 300 px, or with the box within
+    front_margin of the wall, nothing is masked."""
+    from d2gslam_warp.geometry.camera import Intrinsics
+
+    k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
+    mapped = torch.full((48, 64), 3.0)
+    render = RenderOutput(torch.zeros(48, 64, 3), mapped, torch.ones_like(mapped))
+    box = torch.zeros(48, 64, dtype=torch.bool)
+    box[10:25, 10:30] = True
+    elsewhere = torch.zeros_like(box)
+    elsewhere[30:40, 40:50] = True
+    for gap, min_area, masked in ((0.1, 400.0, True), (0.1, 40000.0, False), (0.03, 400.0, False)):
+        depth = torch.where(box, 3.0 - gap, mapped)
+        obs = Observation(1, 0.0, torch.zeros(48, 64, 3), depth, k)
+        previous = Observation(0, 0.0, torch.zeros(48, 64, 3), depth.clone(), k)
+        cfg = SeparationConfig(min_area=min_area)
+        result = motion_mask(obs, previous, torch.eye(4), lambda: render, cfg, GeometricSegmenter(cfg),
+                             fresh(elsewhere))
+        assert not result.detected and result.prompts == 0
+        assert torch.equal(result.moving, box if masked else torch.zeros_like(box))
+
+
 def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
     """The box of the test above is entirely in the map (no coarse region, no candidate) and the
     detector is quiet: only carrying keeps it. A held box of age 0, seen in confirm_frames frames,

@@ -10,6 +10,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.evidence import (
     Evidence,
+    Ghosts,
     behind_map,
     gone_surfaces,
     in_front_of_map,
@@ -50,10 +51,10 @@ def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor |
     cfg = SeparationConfig()
     expected = map_depth(static * alpha, alpha, cfg.min_alpha)
     identity = torch.eye(4, device=depth.device)
-    gone = (torch.zeros_like(depth, dtype=torch.bool) if reference is None
-            else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
-                               cfg))
-    return motion_evidence(depth, expected, cfg.front_margin, gone, list(seen), surface_segments(depth, K, cfg))
+    ghosts = (Ghosts.none(depth) if reference is None
+              else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
+                                 cfg))
+    return motion_evidence(depth, expected, cfg.front_margin, ghosts, list(seen), surface_segments(depth, K, cfg))
 
 
 def scores(grown: torch.Tensor, truth: torch.Tensor) -> tuple[float, float]:
@@ -171,10 +172,62 @@ def test_a_surface_of_an_earlier_frame_seen_past_has_gone(device):
     cfg = SeparationConfig()
     identity = torch.eye(4, device=device)
     reference = Observation(0, 0.0, None, earlier, K)
-    gone = gone_surfaces(depth, lookup(depth, identity, K), reference, identity, cfg)
+    gone = gone_surfaces(depth, lookup(depth, identity, K), reference, identity, cfg).gone
     assert scores(gone, old["box"].to(device))[0] > 0.95
     assert not gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, depth, K), identity,
-                             cfg).any()
+                             cfg).gone.any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_evidence_comes_in_blocks(device):
+    """A board at 2 m (rows 10..29) before a wall at 3 m, the map identical to the frame. The
+    previous frame (same camera) saw the board ``shift`` columns further right: the frame sees
+    ``shift`` - 1 columns of it nearer than the wall the previous frame saw there, one pixel in
+    from the board's old edge. Two such columns (a depth edge misregistered by three pixels) are
+    no evidence; four are, all of them."""
+    depth = torch.full((40, 60), 3.0, device=device)
+    depth[10:30, 20:40] = 2.0
+    for shift, evident in ((3, False), (5, True)):
+        before = torch.full_like(depth, 3.0)
+        before[10:30, 20 + shift:40 + shift] = 2.0
+        seen = seen_past(lookup(depth, torch.eye(4, device=device), K), before, 0.2)
+        strip = torch.zeros_like(seen)
+        strip[10:30, 20:19 + shift] = True
+        assert torch.equal(seen, strip)
+        moving = evidence_of(depth, depth, seen=[seen]).moving
+        assert torch.equal(moving, strip if evident else torch.zeros_like(strip))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_mover_still_on_its_ghost_is_taken_whole(device):
+    """A panel at 1.5 m before a wall at 3 m: the reference frame (same camera) saw it at columns
+    10..29, now it is at 14..33 (rows 10..29 both times). The map holds it smeared over columns
+    10..33 (mapped over several frames before it was masked), so no pixel of it is in front of the
+    map. The reference's panel has gone (the frame sees the wall behind 3 of its 20 columns). The
+    frame's panel pixels inside the old panel (rows 11..28, columns 14..28) land on it at its
+    depth: the mover still there, evidence; the panel's other known pixels (columns 30..33) agree
+    with the smeared ghost and show nothing. Without that evidence the panel has none it could
+    show and grows nothing; with it, it is taken whole."""
+    before = torch.full((40, 60), 3.0, device=device)
+    before[10:30, 10:30] = 1.5
+    depth = torch.full_like(before, 3.0)
+    depth[10:30, 14:34] = 1.5
+    mapped = torch.full_like(before, 3.0)
+    mapped[10:30, 10:34] = 1.5
+    panel = depth < 2.0
+    cfg = SeparationConfig()
+    identity = torch.eye(4, device=device)
+    ghosts = gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, before, K), identity, cfg)
+    still = torch.zeros_like(panel)
+    still[11:29, 14:29] = True
+    assert torch.equal(ghosts.still, still)
+    expected = map_depth(mapped, torch.ones_like(mapped), cfg.min_alpha)
+    surfaces = surface_segments(depth, K, cfg)
+    blind = motion_evidence(depth, expected, cfg.front_margin, Ghosts(ghosts.gone, torch.zeros_like(still)), [],
+                            surfaces)
+    assert not (blind.moving & panel).any()
+    assert not grow([[20.0, 20.0]], blind, depth).any()
+    assert torch.equal(grow([[20.0, 20.0]], evidence_of(depth, mapped, reference=before), depth), panel)
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -10,7 +10,7 @@ from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.separation.boxes import Boxes
-from d2gslam_warp.separation.evidence import motion_evidence
+from d2gslam_warp.separation.evidence import Ghosts, motion_evidence
 from d2gslam_warp.separation.refine import grow_prompts
 from d2gslam_warp.separation.segmenter import GeometricSegmenter, Prompts, YoloxSelfieSegmenter, make_segmenter
 from d2gslam_warp.separation.surfaces import surface_segments
@@ -57,12 +57,11 @@ def test_yolox_selfie_masks_people_by_colour_and_grows_other_boxes(models):
     rgb = torch.full((48, 64, 3), 0.2)
     rgb[5:31, 4:15, 0] = 0.9
     static = torch.full((48, 64), 3.0)
-    covered = torch.ones_like(depth, dtype=torch.bool)
     k = Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)
-    evidence = motion_evidence(depth, static, 0.05, ~covered, [], surface_segments(depth, k, cfg))
+    evidence = motion_evidence(depth, static, 0.05, Ghosts.none(depth), [], surface_segments(depth, k, cfg))
     boxes = Boxes(torch.tensor([[4.0, 5.0, 25.0, 30.0], [40.0, 20.0, 55.0, 40.0]]), torch.tensor([0.9, 0.8]),
                   torch.tensor([0, 32]))
-    no_seeds = torch.zeros_like(covered)
+    no_seeds = torch.zeros_like(depth, dtype=torch.bool)
     mask = segmenter.segment(Prompts(rgb, depth, torch.zeros((0, 2)), boxes, no_seeds, evidence))
     red = torch.zeros(48, 64, dtype=torch.bool)
     red[5:31, 4:15] = True
