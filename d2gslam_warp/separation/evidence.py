@@ -200,7 +200,8 @@ def seen_behind(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor
 
 def motion_evidence(depth: Tensor, expected: Tensor, margin: float, ghosts: Ghosts, seen: list[Tensor],
                     surfaces: Components) -> Evidence:
-    """The evidence of a frame.
+    """The evidence of a frame (its pixels with evidence kept where they form 3 x 3 blocks,
+    ``in_blocks``).
 
     Args:
         depth: [H, W] float32 the frame's depth, metres, 0 = none.
