@@ -21,8 +21,8 @@ from d2gslam_warp.mapping.optimise import optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import RenderOutput, render
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
+from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.motion_mask import MotionMask
-from d2gslam_warp.separation.refine import dilate
 from d2gslam_warp.separation.stage import RevisedMask
 from d2gslam_warp.separation.vanished import on_vanished_surface, vanished_pixels
 

@@ -34,6 +34,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
+from d2gslam_warp.separation.morphology import dilate, eroded
 from d2gslam_warp.separation.surfaces import surface_segments
 
 
@@ -56,12 +57,16 @@ class Evidence:
     def share(self, components: Components) -> Tensor:
         """[K + 1] float64 share of each component's known pixels that have evidence (0 for a
         component without known pixels and for label 0)."""
-        labels = components.labels.long()
-        hits = torch.bincount(labels[self.moving], minlength=components.count + 1).double()
-        known = torch.bincount(labels[self.known], minlength=components.count + 1).double()
-        share = hits / known.clamp(min=1)
+        hits, known = self._counts(components)
+        share = hits.double() / known.clamp(min=1).double()
         share[0] = 0.0
         return share
+
+    def _counts(self, components: Components) -> tuple[Tensor, Tensor]:
+        """[K + 1] int64 each component's pixels with evidence and its known pixels."""
+        labels = components.labels.long()
+        return (torch.bincount(labels[self.moving], minlength=components.count + 1),
+                torch.bincount(labels[self.known], minlength=components.count + 1))
 
     def carried(self, min_share: float) -> Tensor:
         """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``)."""
@@ -71,11 +76,10 @@ class Evidence:
         """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``) on more than
         ``min_pixels`` pixels: a mover by its own evidence, however little it moves between frames
         (a seed of the growth without a prompt)."""
-        labels = self.surfaces.labels.long()
-        hits = torch.bincount(labels[self.moving], minlength=self.surfaces.count + 1)
+        hits, _ = self._counts(self.surfaces)
         keep = (self.share(self.surfaces) >= min_share) & (hits > min_pixels)
         keep[0] = False
-        return keep[labels]
+        return keep[self.surfaces.labels.long()]
 
     def test(self, mask: Tensor, min_share: float) -> Tensor:
         """[H, W] bool the 8-connected regions of ``mask`` [H, W] bool that carry evidence."""
@@ -103,16 +107,10 @@ def in_front_of(depth: Tensor, reference: Tensor, margin: float) -> Tensor:
     return (depth > 0) & torch.isfinite(nearest) & (depth < nearest - margin)
 
 
-def eroded(mask: Tensor) -> Tensor:
-    """[H, W] bool the pixels of ``mask`` [H, W] bool whose 3 x 3 neighbourhood lies in it (pixels
-    off the image count as in it)."""
-    return F.max_pool2d((~mask)[None, None].float(), 3, stride=1, padding=1)[0, 0] == 0
-
-
 def in_blocks(mask: Tensor) -> Tensor:
     """[H, W] bool the pixels of ``mask`` [H, W] bool that lie in a 3 x 3 block of it (an
     opening): strips one or two pixels thin drop out."""
-    return F.max_pool2d(eroded(mask)[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
+    return dilate(eroded(mask), 1)
 
 
 def map_depth(rendered_depth: Tensor, alpha: Tensor, min_alpha: float) -> Tensor:

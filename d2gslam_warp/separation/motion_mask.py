@@ -25,8 +25,9 @@ from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.evidence import Ghosts, gone_surfaces, map_depth, motion_evidence, seen_behind, seen_past
+from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
-from d2gslam_warp.separation.refine import carried_segments, dilate
+from d2gslam_warp.separation.refine import carried_segments
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 from d2gslam_warp.separation.segmenter import Prompts, Segmenter
 from d2gslam_warp.separation.surfaces import surface_segments

@@ -12,7 +12,6 @@ prompt). Category-agnostic: balloons and boxes are grown like people.
 """
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
@@ -72,11 +71,3 @@ def grow_prompts(points_xy: Tensor, seeds: Tensor, evidence: Evidence, depth: Te
     reached[objects.labels[start].long()] = True
     reached[0] = False
     return reached[objects.labels.long()]
-
-
-def dilate(mask: Tensor, radius: int) -> Tensor:
-    """[H, W] bool ``mask`` grown by a (2 radius + 1) square."""
-    if radius <= 0:
-        return mask
-    grown = F.max_pool2d(mask[None, None].float(), 2 * radius + 1, stride=1, padding=radius)
-    return grown[0, 0] > 0

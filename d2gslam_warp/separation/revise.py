@@ -20,7 +20,8 @@ from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.resolution import length_at_resolution
 from d2gslam_warp.separation.carry import carry_mask
-from d2gslam_warp.separation.refine import dilate, grow_carried
+from d2gslam_warp.separation.morphology import dilate
+from d2gslam_warp.separation.refine import grow_carried
 
 
 @dataclass

@@ -19,7 +19,7 @@ from d2gslam_warp.separation.evidence import (
     seen_behind,
     seen_past,
 )
-from d2gslam_warp.separation.refine import dilate, grow_carried, grow_prompts
+from d2gslam_warp.separation.refine import grow_carried, grow_prompts
 from d2gslam_warp.separation.surfaces import surface_segments
 
 
@@ -357,13 +357,3 @@ def test_unmapped_pixels_are_not_in_front_of_the_map():
     alpha[10:15, 5:10] = 0.2
     expected = (a | b) & (alpha > 0.5)
     assert torch.equal(in_front_of_map(depth, map_depth(static * alpha, alpha, 0.5), 0.05), expected)
-
-
-def test_dilate():
-    mask = torch.zeros(7, 9, dtype=torch.bool)
-    mask[3, 0] = True
-    grown = dilate(mask, 1)
-    expected = torch.zeros(7, 9, dtype=torch.bool)
-    expected[2:5, 0:2] = True
-    assert torch.equal(grown, expected)
-    assert torch.equal(dilate(mask, 0), mask)

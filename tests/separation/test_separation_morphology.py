@@ -1,0 +1,31 @@
+"""Square-window morphology on exact masks."""
+
+import torch
+
+from d2gslam_warp.separation.morphology import dilate, eroded
+
+
+def test_dilate():
+    mask = torch.zeros(7, 9, dtype=torch.bool)
+    mask[3, 0] = True
+    grown = dilate(mask, 1)
+    expected = torch.zeros(7, 9, dtype=torch.bool)
+    expected[2:5, 0:2] = True
+    assert torch.equal(grown, expected)
+    assert torch.equal(dilate(mask, 0), mask)
+
+
+def test_eroded_keeps_pixels_whose_neighbourhood_is_in_the_mask():
+    """A 4 x 5 block (rows 1..4, columns 2..6) keeps its 2 x 3 interior; a block on the image's
+    corner (rows 0..2, columns 0..2) keeps its 2 x 2 part off the inner edges (off-image counts as
+    in the mask)."""
+    mask = torch.zeros(8, 10, dtype=torch.bool)
+    mask[1:5, 2:7] = True
+    expected = torch.zeros_like(mask)
+    expected[2:4, 3:6] = True
+    assert torch.equal(eroded(mask), expected)
+    corner = torch.zeros_like(mask)
+    corner[0:3, 0:3] = True
+    expected = torch.zeros_like(mask)
+    expected[0:2, 0:2] = True
+    assert torch.equal(eroded(corner), expected)
