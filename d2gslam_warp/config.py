@@ -176,15 +176,21 @@ class SeparationConfig:
     min_alpha: float = doc("R_p only where the static map renders alpha above this.", 0.5)
     front_margin: float = doc("Motion evidence: a pixel nearer than the static map's render (where the map covers it) "
                               "by more than this, metres.", 0.05)
+    agree_margin: float = doc("Motion evidence: a pixel the static map covers speaks against motion only where its "
+                              "depth is within this of the map's render (anywhere within one pixel), metres; off it "
+                              "by more, and not in front of it by more than front_margin, it shows neither way (the "
+                              "foot of a mover's face, a few centimetres in front of what stands behind it; a map a "
+                              "few centimetres off).", 0.025)
     depth_step: float = doc("The refiner steps between neighbours whose depths differ by at most this "
                             "share of the nearer one (within objects and surfaces).", 0.05)
     hold_frames: int = doc("For this many frames after the detector last fired, coarse regions touching the "
                            "previous frame's mask are prompts even when the detector is quiet (a slow mover "
                            "can shift too little between two frames to be detected).", 10)
-    evidence_share: float = doc("A surface carries motion evidence when at least this share of its pixels that could "
-                                "show it (covered by the static map, not behind it and not on a gone surface, or with "
-                                "evidence) have it: nearer than the map's render by more than front_margin, or than "
-                                "the previous or reference frame saw along the ray by more than geometric_threshold. "
+    evidence_share: float = doc("A surface carries motion evidence when at least this share of its pixels that show "
+                                "whether they moved (agreeing with the static map's render within agree_margin and "
+                                "not on a gone surface, or with evidence) have it: nearer than the map's render by "
+                                "more than front_margin, or than the previous or reference frame saw along the ray by "
+                                "more than geometric_threshold. "
                                 "A prompt grows only over such surfaces and pixels; every segmenter's mask regions "
                                 "must pass the same test.", 0.4)
     ghost_share: float = doc("A surface of the reference frame has gone (a mover, which the static map may still hold "
@@ -441,7 +447,8 @@ def validate_optimisation(config: Config) -> None:
          "must be in [0, 1]"),
         ("mapping", ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
         ("mapping", ("prune_scale",), lambda v: v > 0, "must be positive"),
-        ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin", "dilation"),
+        ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin",
+                        "agree_margin", "dilation"),
          lambda v: v >= 0, "must be >= 0"),
         ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("separation", ("hold_frames", "baseline_frames"), lambda v: v >= 0, "must be >= 0"),

@@ -8,8 +8,9 @@ it bit for bit), again when the motion masks became evidence-based and again whe
 learnt of gone surfaces (and surface normals became one-sided), and again when pixels seen behind
 the map stopped counting as able to show evidence and the background a mover uncovers stopped
 being carried, and again when pixels still on a gone surface became evidence, evidence came to
-count only in 3 x 3 blocks and surfaces with enough of it came to seed the growth, the last
-change that meant to change results (``git log
+count only in 3 x 3 blocks and surfaces with enough of it came to seed the growth, and again
+when pixels a few centimetres off the map's render stopped counting against motion
+(``separation.agree_margin``), the last change that meant to change results (``git log
 tests/fixtures/pipeline_reference.json`` names the commit).
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and

@@ -12,12 +12,15 @@ edge misregistered by more than a pixel, or the sensor's mixed pixels along it, 
 or two pixels thin (on the real fr1/xyz clip at its true poses, along far edges at the top of the
 image). Seeing past where something was is no such
 evidence (it is the background a mover uncovered, or a surface the map has to forget); neither is
-depth continuity with a pixel that has evidence. A surface (``surfaces.py``) carries evidence when at
-least ``separation.evidence_share`` of its pixels that could show it (covered by the map, or with
-evidence) do. Every segmenter's masks go through this test: a mask region without evidence of its
-own is static, however it was prompted. Pixels on a surface of the reference frame that has gone
-since (``gone_surfaces``: a mover, perhaps still in the map where it was), and pixels the frame
-sees behind the map (``behind_map``: the map holds something there that is not), could show
+depth continuity with a pixel that has evidence. A pixel speaks against motion only where it
+agrees with the map's render (within ``separation.agree_margin``, ``agrees_with``); between that and
+the front margin, or farther behind the map (the map holds something there that is not), it shows
+neither: the foot of a box's face stands a few centimetres in front of what is behind it, and a
+map a few centimetres off makes a whole surface look so. A surface (``surfaces.py``) carries
+evidence when at least ``separation.evidence_share`` of its pixels that show whether they moved (with
+evidence, or agreeing) do. Every segmenter's masks go through this test: a mask region without
+evidence of its own is static, however it was prompted. Pixels on a surface of the reference frame
+that has gone since (``gone_surfaces``: a mover, perhaps still in the map where it was) could show
 evidence only by being in front of the map; those at the gone surface's own depth, inside it, are
 the mover still overlapping where it was (``Ghosts.still``), which is evidence: a static surface
 there would be the gone one.
@@ -44,9 +47,9 @@ class Evidence:
 
     Attributes:
         moving: [H, W] bool pixels with evidence of their own (module docstring).
-        known: [H, W] bool pixels that could show evidence: covered by the static map, not
-            behind it (``behind_map``) and not on a surface that has gone (``gone_surfaces``), or
-            in ``moving``.
+        known: [H, W] bool pixels that show whether they moved: agreeing with the static map's
+            render (``agrees_with``) and not on a surface that has gone (``gone_surfaces``), or in
+            ``moving``.
         surfaces: the frame's smooth surfaces (``surfaces.surface_segments``).
     """
 
@@ -107,6 +110,20 @@ def in_front_of(depth: Tensor, reference: Tensor, margin: float) -> Tensor:
     return (depth > 0) & torch.isfinite(nearest) & (depth < nearest - margin)
 
 
+def agrees_with(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
+    """[H, W] bool pixels with observed depth ``depth`` [H, W] (metres, 0 = none) within ``margin``
+    metres of the static map's ``expected`` depth [H, W] (``map_depth``) somewhere within one pixel
+    where it covers: a static surface misregistered by a pixel still agrees along its edges."""
+    height, width = depth.shape
+    padded = F.pad(expected[None, None], (1, 1, 1, 1))[0, 0]
+    agree = torch.zeros_like(depth, dtype=torch.bool)
+    for dy in range(3):
+        for dx in range(3):
+            around = padded[dy:dy + height, dx:dx + width]
+            agree |= (around > 0) & ((depth - around).abs() <= margin)
+    return agree & (depth > 0)
+
+
 def in_blocks(mask: Tensor) -> Tensor:
     """[H, W] bool the pixels of ``mask`` [H, W] bool that lie in a 3 x 3 block of it (an
     opening): strips one or two pixels thin drop out."""
@@ -125,14 +142,6 @@ def in_front_of_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
     than ``margin`` metres than the map's ``expected`` depth [H, W] (``map_depth``) anywhere within
     one pixel where it covers (``in_front_of``)."""
     return (expected > 0) & in_front_of(depth, expected, margin)
-
-
-def behind_map(depth: Tensor, expected: Tensor, margin: float) -> Tensor:
-    """[H, W] bool pixels the static map covers with observed depth ``depth`` [H, W] farther by
-    more than ``margin`` metres than the map's ``expected`` depth [H, W] (``map_depth``) anywhere
-    within one pixel: the map holds something there that the frame sees past (a mover mapped
-    where it was, or a map error), so it tells nothing about what the pixel shows."""
-    return (expected > 0) & (depth > farthest_around(expected) + margin)
 
 
 @dataclass
@@ -196,8 +205,8 @@ def seen_behind(landing: Lookup, earlier_depth: Tensor, margin: float) -> Tensor
     return landing.inside & (farthest > 0) & (landing.z > farthest + margin)
 
 
-def motion_evidence(depth: Tensor, expected: Tensor, margin: float, ghosts: Ghosts, seen: list[Tensor],
-                    surfaces: Components) -> Evidence:
+def motion_evidence(depth: Tensor, expected: Tensor, margin: float, agree: float, ghosts: Ghosts,
+                    seen: list[Tensor], surfaces: Components) -> Evidence:
     """The evidence of a frame (its pixels with evidence kept where they form 3 x 3 blocks,
     ``in_blocks``).
 
@@ -206,11 +215,12 @@ def motion_evidence(depth: Tensor, expected: Tensor, margin: float, ghosts: Ghos
         expected: [H, W] the static map's expected depth where it covers a pixel, 0 elsewhere
             (``map_depth``).
         margin: ``separation.front_margin``, metres: pixels nearer than the map by more than this
-            have evidence (``in_front_of_map``); pixels farther than it by more than this
-            (``behind_map``) could show evidence only by being in front of it.
+            have evidence (``in_front_of_map``).
+        agree: ``separation.agree_margin``, metres: pixels within this of the map
+            (``agrees_with``) speak against motion.
         ghosts: the pixels on surfaces that have gone (``gone_surfaces``), where the map may
-            render a ghost: they too could show evidence only by being in front of it, or by
-            being the mover still there (``Ghosts.still``, evidence).
+            render a ghost: they could show evidence only by being in front of it, or by being the
+            mover still there (``Ghosts.still``, evidence); agreeing with it shows nothing.
         seen: [H, W] bool masks of the pixels earlier frames saw past (``seen_past``).
         surfaces: the frame's smooth surfaces.
     """
@@ -218,5 +228,4 @@ def motion_evidence(depth: Tensor, expected: Tensor, margin: float, ghosts: Ghos
     for past in seen:
         moving = moving | past
     moving = in_blocks(moving)
-    blind = ghosts.gone | behind_map(depth, expected, margin)
-    return Evidence(moving, ((expected > 0) & ~blind) | moving, surfaces)
+    return Evidence(moving, (agrees_with(depth, expected, agree) & ~ghosts.gone) | moving, surfaces)

@@ -195,7 +195,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
             ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
-        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, ghosts, passed,
+        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, passed,
                                    surface_segments(obs.depth, k, cfg))
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, seeds, evidence))

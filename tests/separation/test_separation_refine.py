@@ -11,7 +11,6 @@ from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.evidence import (
     Evidence,
     Ghosts,
-    behind_map,
     gone_surfaces,
     in_front_of_map,
     map_depth,
@@ -54,7 +53,8 @@ def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor |
     ghosts = (Ghosts.none(depth) if reference is None
               else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
                                  cfg))
-    return motion_evidence(depth, expected, cfg.front_margin, ghosts, list(seen), surface_segments(depth, K, cfg))
+    return motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, list(seen),
+                           surface_segments(depth, K, cfg))
 
 
 def scores(grown: torch.Tensor, truth: torch.Tensor) -> tuple[float, float]:
@@ -137,6 +137,29 @@ def test_a_surface_the_map_half_explains_is_taken_by_its_share(planar, device):
     part = grow([[27.0, 40.0]], evidence, depth, share=0.6)
     assert part.any() and not (part & ~(evidence.moving & box)).any()
     assert part.sum() >= 0.9 * (evidence.moving & box).sum()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_pixels_a_few_centimetres_off_the_map_show_nothing(device):
+    """A panel at 2 m (rows 10..39, columns 10..29) before a wall at 3 m. The map renders the wall
+    behind its top rows (10..21), but 2.03 m behind rows 22..31 and 2.005 m behind rows 32..39
+    (what stands behind a face's foot: it nears the face). The top 11 rows are in front of the map
+    by more than front_margin (evidence), the next 10 by 3 cm (neither: within front_margin but
+    not within agree_margin of the map), the last 9 agree with it. Evidence on 11 of the 30 rows is
+    below evidence_share; on 11 of the 20 that show anything it is above, and the panel is taken
+    whole. The wall around it agrees with the map and is not."""
+    depth = torch.full((50, 40), 3.0, device=device)
+    depth[10:40, 10:30] = 2.0
+    mapped = torch.full_like(depth, 3.0)
+    mapped[22:32, 10:30] = 2.03
+    mapped[32:40, 10:30] = 2.005
+    panel = depth < 2.5
+    evidence = evidence_of(depth, mapped)
+    rows = torch.arange(50, device=device)[:, None]
+    assert torch.equal(evidence.moving, panel & (rows <= 20))
+    assert torch.equal(evidence.known & panel, panel & ((rows <= 20) | (rows >= 31)))
+    assert float(evidence.moving.sum() / panel.sum()) < SeparationConfig().evidence_share
+    assert torch.equal(grow([[20.0, 15.0]], evidence, depth, share=SeparationConfig().evidence_share), panel)
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -223,8 +246,8 @@ def test_a_mover_still_on_its_ghost_is_taken_whole(device):
     assert torch.equal(ghosts.still, still)
     expected = map_depth(mapped, torch.ones_like(mapped), cfg.min_alpha)
     surfaces = surface_segments(depth, K, cfg)
-    blind = motion_evidence(depth, expected, cfg.front_margin, Ghosts(ghosts.gone, torch.zeros_like(still)), [],
-                            surfaces)
+    blind = motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin,
+                            Ghosts(ghosts.gone, torch.zeros_like(still)), [], surfaces)
     assert not (blind.moving & panel).any()
     assert not grow([[20.0, 20.0]], blind, depth).any()
     assert torch.equal(grow([[20.0, 20.0]], evidence_of(depth, mapped, reference=before), depth), panel)
@@ -236,18 +259,17 @@ def test_a_mover_behind_a_ghost_is_taken_whole(device):
     and, in front of the box's right part, a ghost at 1.5 m (columns 28..49: another mover,
     mapped where it was). The frame sees the box's right part 0.3 m behind the ghost: that part
     shows nothing, so the box's face carries evidence only by its left part, in front of the
-    wall (7 of 20 columns: below evidence_share). Pixels behind the map count for nothing: the
-    face is taken whole. The wall the ghost hides, seen behind it, grows nothing."""
+    wall (7 of 20 columns: below evidence_share). Pixels behind the map neither agree with it nor
+    show evidence: the face is taken whole. The wall the ghost hides, seen behind it, grows
+    nothing."""
     depth = torch.full((40, 60), 3.0, device=device)
     depth[10:30, 20:40] = 1.8
     mapped = torch.full_like(depth, 3.0)
     mapped[10:30, 28:50] = 1.5
     box = depth < 2.0
-    behind = behind_map(depth, mapped, SeparationConfig().front_margin)
-    expected_behind = torch.zeros_like(box)
-    expected_behind[11:29, 29:49] = True
-    assert torch.equal(behind, expected_behind)
     evidence = evidence_of(depth, mapped)
+    assert not (evidence.known & ~evidence.moving & box).any()
+    assert not evidence.known[11:29, 41:49].any() and evidence.known[10:30, 51:].all()
     assert float((evidence.moving & box).sum() / box.sum()) < 0.5
     assert torch.equal(grow([[22.0, 20.0]], evidence, depth), box)
     assert not grow([[45.0, 20.0]], evidence, depth).any()
