@@ -206,10 +206,16 @@ class SeparationConfig:
                                "many frames back (the first frame, before that; R_g against it in the detector too), "
                                "so that a slow mover, which shifts too little between two frames, accumulates a "
                                "visible step; 0: the previous frame only.", 10)
-    carry_share: float = doc("While the hold lasts, a depth-continuous segment of which at least this share is "
-                             "covered by the previous frame's mask, carried into the frame through the relative "
-                             "pose, stays masked (a slow mover the map has absorbed), for at most hold_frames frames "
-                             "without evidence of its own; > 1 switches carrying off.", 0.5)
+    carry_share: float = doc("While the hold lasts, a depth-continuous segment (or a smooth surface larger than "
+                             "carry_area) of which at least this share is covered by the previous frame's mask, "
+                             "carried into the frame through the relative pose, stays masked (a slow mover the map "
+                             "has absorbed), for at most hold_frames frames without evidence of its own; > 1 switches "
+                             "carrying off.", 0.5)
+    carry_area: float = doc("While the hold lasts, a smooth surface (as the refiner cuts them) larger than this many "
+                            "pixels (at 640x480; scaled with the image area) of which at least carry_share is covered "
+                            "by the carried mask stays masked too, though its depth-continuous segment is not (a box "
+                            "sliding on a table is one such segment with the table); smaller surfaces are not "
+                            "carried by themselves (the fragments of real clutter beside a mover).", 1600.0)
     confirm_frames: int = doc("A masked pixel is carried forward (carry) or back (revision) only once the mask has had "
                               "evidence of its own there in at least this many frames, counted along the carried "
                               "mask: a false detection that lasts one frame (a depth edge misregistered by a pixel) "
@@ -448,7 +454,7 @@ def validate_optimisation(config: Config) -> None:
         ("mapping", ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
         ("mapping", ("prune_scale",), lambda v: v > 0, "must be positive"),
         ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin",
-                        "agree_margin", "dilation"),
+                        "agree_margin", "dilation", "carry_area"),
          lambda v: v >= 0, "must be >= 0"),
         ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("separation", ("hold_frames", "baseline_frames"), lambda v: v >= 0, "must be >= 0"),

@@ -22,12 +22,12 @@ from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.resolution import area_at_resolution, length_at_resolution
 from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import Lookup, lookup
-from d2gslam_warp.separation.components import connected_components
+from d2gslam_warp.separation.components import Components, connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
 from d2gslam_warp.separation.evidence import Ghosts, gone_surfaces, map_depth, motion_evidence, seen_behind, seen_past
 from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
-from d2gslam_warp.separation.refine import carried_segments
+from d2gslam_warp.separation.refine import carried_segments, carried_surfaces
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 from d2gslam_warp.separation.segmenter import Prompts, Segmenter
 from d2gslam_warp.separation.surfaces import surface_segments
@@ -109,18 +109,21 @@ class Carried:
 
 
 def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_depth: Tensor, cfg: SeparationConfig,
-               fresh: Tensor, radius: int) -> Carried:
+               fresh: Tensor, radius: int, surfaces: Components) -> Carried:
     """Carry ``held`` into ``obs`` (``carry.py``; ``landing``: where ``obs``'s pixels land in the
     previous frame, ``carry.lookup``; ``previous_depth`` [H, W]: that frame's depth, metres): the
-    depth segments at least ``carry_share`` covered by live held pixels (younger than
+    depth segments, and the ``surfaces`` of ``obs`` (``surfaces.surface_segments``) larger than
+    ``carry_area``, at least ``carry_share`` covered by live held pixels (younger than
     ``hold_frames``, seen in ``confirm_frames`` frames, and not behind the previous frame's surface
     by more than ``front_margin``: the background a mover uncovers is not the mover), dilated by
-    ``radius``, less ``fresh`` [H, W] bool, stay masked."""
+    ``radius``, less ``fresh`` [H, W] bool, stay masked. Ages and counts go by depth segment."""
     carried_age = landing.values(held.age, UNMASKED)
     seen_before = landing.values(held.seen, 0)
     uncovered = seen_behind(landing, previous_depth, cfg.front_margin)
     live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames) & ~uncovered
     segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
+    large = area_at_resolution(cfg.carry_area, obs.intrinsics.width, obs.intrinsics.height)
+    whole = whole | carried_surfaces(live, surfaces, cfg.carry_share, large)
     labels = segments.labels.long()
     youngest = torch.full((segments.count + 1,), UNMASKED, dtype=torch.int16, device=labels.device)
     youngest = youngest.scatter_reduce(0, labels[live], carried_age[live].to(torch.int16), "amin")
@@ -154,9 +157,9 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             slow mover may shift too little for the detector: when it stays quiet, coarse regions
             that touch the previous mask are the prompts. When it fires, its own regions are, so a
             wrong mask is not carried on while the detector sees the scene. Either way the held
-            mask, carried through ``T_pc``, keeps the segments it mostly covers with pixels
-            confirmed in ``separation.confirm_frames`` frames (``separation.carry_share``;
-            ``carried_on``).
+            mask, carried through ``T_pc``, keeps the depth segments and the large surfaces it
+            mostly covers with pixels confirmed in ``separation.confirm_frames`` frames
+            (``separation.carry_share``, ``separation.carry_area``; ``carried_on``).
         clock: charges the parts' times to ``r_g``, ``detector_ccl``, ``r_p`` (with the render),
             ``prompts`` (coarse components, box detector, filtering), ``refiner`` (surfaces,
             evidence, segmenter, union) and ``carry``.
@@ -195,8 +198,8 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
             ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
-        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, passed,
-                                   surface_segments(obs.depth, k, cfg))
+        surfaces = surface_segments(obs.depth, k, cfg)
+        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, passed, surfaces)
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, seeds, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
@@ -206,7 +209,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         seen = moving.to(torch.uint8)
     if held is not None:
         with stage("carry"):
-            carried = carried_on(obs, held, to_previous, previous.depth, cfg, moving, radius)
+            carried = carried_on(obs, held, to_previous, previous.depth, cfg, moving, radius, surfaces)
             seen = torch.where(moving, carried.seen_before.clamp(max=254) + 1, carried.seen)
             moving = moving | carried.stale
             age = torch.minimum(age, carried.age)

@@ -37,6 +37,16 @@ def carried_segments(carried: Tensor, depth: Tensor, max_step: float, min_share:
     return segments, covered_components(segments, carried, min_share)[segments.labels.long()]
 
 
+def carried_surfaces(carried: Tensor, surfaces: Components, min_share: float, min_area: float) -> Tensor:
+    """[H, W] bool union of the ``surfaces`` (``surfaces.surface_segments``) larger than
+    ``min_area`` pixels of which at least ``min_share`` is in the ``carried`` [H, W] bool mask: a
+    box sliding on a table is one depth segment with the table, but each of its faces is a surface
+    of its own."""
+    keep = covered_components(surfaces, carried, min_share)
+    keep[1:] &= surfaces.area > min_area
+    return keep[surfaces.labels.long()]
+
+
 def prompt_pixels(points_xy: Tensor, shape: torch.Size) -> Tensor:
     """[H, W] bool the pixels of the point prompts ``points_xy`` [P, 2] (x, y) that lie on the image."""
     height, width = shape

@@ -13,6 +13,7 @@ from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.motion_mask import UNMASKED, MotionMask, carried_on, motion_mask
 from d2gslam_warp.separation.segmenter import GeometricSegmenter
+from d2gslam_warp.separation.surfaces import surface_segments
 
 
 @pytest.fixture(scope="module")
@@ -175,5 +176,28 @@ def test_the_background_a_mover_uncovers_is_not_carried():
     assert float((landing.values(held, False) & board).sum() / board.sum()) >= cfg.carry_share
     held_mask = MotionMask(held, True, 0, True, torch.where(held, 0, UNMASKED).to(torch.uint8),
                            torch.where(held, cfg.confirm_frames, 0).to(torch.uint8))
-    carried = carried_on(obs, held_mask, landing, before, cfg, torch.zeros_like(held), 0)
+    carried = carried_on(obs, held_mask, landing, before, cfg, torch.zeros_like(held), 0,
+                         surface_segments(now, k, cfg))
     assert torch.equal(carried.stale, box)
+
+
+def test_a_box_standing_on_the_floor_is_carried_by_its_face():
+    """The planar room's box stands on the floor, absorbed by the map (no evidence of its own), and
+    the held mask is the box (age 0, seen in confirm_frames frames; same camera). Its depth segment
+    runs on into the floor and the wall, so by segments nothing is carried; its face is a surface of
+    its own, wholly under the held mask and larger than carry_area, and is carried whole. With
+    carry_area above the face's size nothing is."""
+    from planar_scene import K, planar_scene
+
+    depth, masks = planar_scene(("box",))
+    box = masks["box"]
+    cfg = SeparationConfig()
+    obs = Observation(1, 0.0, torch.zeros(*depth.shape, 3), depth, K)
+    landing = lookup(depth, torch.eye(4), K)
+    held = MotionMask(box, True, 0, True, torch.where(box, 0, UNMASKED).to(torch.uint8),
+                      torch.where(box, cfg.confirm_frames, 0).to(torch.uint8))
+    surfaces = surface_segments(depth, K, cfg)
+    no_surfaces = SeparationConfig(carry_area=640.0 * 480.0)
+    carried = carried_on(obs, held, landing, depth, cfg, torch.zeros_like(box), 0, surfaces)
+    assert torch.equal(carried.stale, box)
+    assert not carried_on(obs, held, landing, depth, no_surfaces, torch.zeros_like(box), 0, surfaces).stale.any()
