@@ -27,6 +27,7 @@ there would be the gone one.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 import torch.nn.functional as F
@@ -39,6 +40,14 @@ from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.morphology import dilate, eroded
 from d2gslam_warp.separation.surfaces import surface_segments
+
+
+def shares(hits: Tensor, known: Tensor) -> Tensor:
+    """[K + 1] float64 ``hits`` / ``known`` ([K + 1] int64 counts per label), 0 where nothing is
+    known and for label 0."""
+    share = hits.double() / known.clamp(min=1).double()
+    share[0] = 0.0
+    return share
 
 
 @dataclass
@@ -60,10 +69,7 @@ class Evidence:
     def share(self, components: Components) -> Tensor:
         """[K + 1] float64 share of each component's known pixels that have evidence (0 for a
         component without known pixels and for label 0)."""
-        hits, known = self._counts(components)
-        share = hits.double() / known.clamp(min=1).double()
-        share[0] = 0.0
-        return share
+        return shares(*self._counts(components))
 
     def _counts(self, components: Components) -> tuple[Tensor, Tensor]:
         """[K + 1] int64 each component's pixels with evidence and its known pixels."""
@@ -71,16 +77,21 @@ class Evidence:
         return (torch.bincount(labels[self.moving], minlength=components.count + 1),
                 torch.bincount(labels[self.known], minlength=components.count + 1))
 
+    @cached_property
+    def _surface_counts(self) -> tuple[Tensor, Tensor]:
+        """``_counts`` of the frame's surfaces, counted once for ``carried`` and ``evident``."""
+        return self._counts(self.surfaces)
+
     def carried(self, min_share: float) -> Tensor:
         """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``)."""
-        return (self.share(self.surfaces) >= min_share)[self.surfaces.labels.long()]
+        return (shares(*self._surface_counts) >= min_share)[self.surfaces.labels.long()]
 
     def evident(self, min_share: float, min_pixels: int) -> Tensor:
         """[H, W] bool pixels on surfaces that carry evidence (at least ``min_share``) on more than
         ``min_pixels`` pixels: a mover by its own evidence, however little it moves between frames
         (a seed of the growth without a prompt)."""
-        hits, _ = self._counts(self.surfaces)
-        keep = (self.share(self.surfaces) >= min_share) & (hits > min_pixels)
+        hits, known = self._surface_counts
+        keep = (shares(hits, known) >= min_share) & (hits > min_pixels)
         keep[0] = False
         return keep[self.surfaces.labels.long()]
 
