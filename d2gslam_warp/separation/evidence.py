@@ -39,7 +39,6 @@ from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.morphology import dilate, eroded
-from d2gslam_warp.separation.surfaces import surface_segments
 
 
 def shares(hits: Tensor, known: Tensor) -> Tensor:
@@ -177,10 +176,12 @@ class Ghosts:
         return cls(nothing, nothing)
 
 
-def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, T_ec: Tensor, cfg: SeparationConfig) -> Ghosts:
+def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, earlier_surfaces: Components, T_ec: Tensor,
+                  cfg: SeparationConfig) -> Ghosts:
     """The pixels of the current frame (depth ``depth`` [H, W], metres) that land (``landing``:
     ``carry.lookup`` of ``depth`` through ``T_ec`` [4, 4], current camera -> earlier camera) on a
-    surface of the ``earlier`` frame that has gone: the current frame sees past at least
+    surface of the ``earlier`` frame (``earlier_surfaces``: its ``surfaces.surface_segments``)
+    that has gone: the current frame sees past at least
     ``separation.ghost_share`` of the surface's pixels, by more than
     ``separation.geometric_threshold``. Such a surface was a mover; the static map may still hold
     it where it was (a ghost: frame 0 is mapped whole), and where the mover still overlaps that
@@ -189,8 +190,7 @@ def gone_surfaces(depth: Tensor, landing: Lookup, earlier: Observation, T_ec: Te
     the crease where a mover meets the floor or the wall, and its surfaces run on into them."""
     back = lookup(earlier.depth, torch.linalg.inv(T_ec), earlier.intrinsics)
     past = seen_past(back, depth, cfg.geometric_threshold)
-    surfaces = surface_segments(earlier.depth, earlier.intrinsics, cfg)
-    gone = covered_components(surfaces, past, cfg.ghost_share)[surfaces.labels.long()]
+    gone = covered_components(earlier_surfaces, past, cfg.ghost_share)[earlier_surfaces.labels.long()]
     inside = eroded(gone)
     there = landing.values(earlier.depth, 0.0)
     still = landing.values(inside, False) & (there > 0) & ((landing.z - there).abs() <= cfg.front_margin)

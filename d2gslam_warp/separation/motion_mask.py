@@ -84,10 +84,13 @@ class Reference:
     Attributes:
         obs: the frame.
         T_rc: [4, 4] relative pose, current camera -> its camera.
+        surfaces: returns its smooth surfaces (``surfaces.surface_segments``), cut once for all
+            the frames compared with it.
     """
 
     obs: Observation
     T_rc: Tensor
+    surfaces: Callable[[], Components]
 
 
 @dataclass
@@ -197,7 +200,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         if reference is not None:
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
-            ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.T_rc, cfg)
+            ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.surfaces(), reference.T_rc, cfg)
         surfaces = surface_segments(obs.depth, k, cfg)
         evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, passed, surfaces)
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)

@@ -3,12 +3,12 @@
 It owns the segmenter, the detector's hold (``hold.py``), the revision window: the last
 ``separation.hold_frames + 1`` frames with their poses and masks (``revise.py``), and the reference
 frames of the long baseline: one kept every ``separation.baseline_frames`` frames, the older of the
-last two compared with each frame (``motion_mask.Reference``), so a frame is compared with one
-between ``baseline_frames`` and twice that many frames back (the first frame, before that). The mask of a
-frame is computed at the predicted pose and, once tracking has run, again at the tracked pose
-(``separation.recheck``); the second one is the mask the frame keeps (``accept``): it is held for
-the next frame, mapped with and written. A mispredicted pose makes whole surfaces look as if they
-had moved, which is why the first mask only guides tracking.
+last two compared with each frame (``motion_mask.Reference``; its smooth surfaces are cut once), so
+a frame is compared with one between ``baseline_frames`` and twice that many frames back (the first
+frame, before that). The mask of a frame is computed at the predicted pose and, once tracking has
+run, again at the tracked pose (``separation.recheck``); the second one is the mask the frame keeps
+(``accept``): it is held for the next frame, mapped with and written. A mispredicted pose makes
+whole surfaces look as if they had moved, which is why the first mask only guides tracking.
 """
 
 from collections import deque
@@ -22,10 +22,12 @@ from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
+from d2gslam_warp.separation.components import Components
 from d2gslam_warp.separation.hold import Hold
 from d2gslam_warp.separation.motion_mask import MotionMask, Reference, motion_mask, no_motion
 from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 from d2gslam_warp.separation.segmenter import make_segmenter
+from d2gslam_warp.separation.surfaces import surface_segments
 from d2gslam_warp.timing import Clock
 
 
@@ -58,6 +60,7 @@ class SeparationStage:
         self._hold = Hold(cfg.hold_frames)
         self._recent: deque[RecentFrame] = deque(maxlen=cfg.hold_frames + 1)
         self._references: deque[RecentFrame] = deque(maxlen=2)
+        self._reference_surfaces: dict[int, Components] = {}
 
     @property
     def window(self) -> int:
@@ -90,7 +93,14 @@ class SeparationStage:
         if not self._references or obs.index - self._references[0].obs.index < 2:
             return None
         frame = self._references[0]
-        return Reference(frame.obs, frame.T_cw @ se3_inverse(T_cw))
+        return Reference(frame.obs, frame.T_cw @ se3_inverse(T_cw), lambda: self._surfaces_of(frame.obs))
+
+    def _surfaces_of(self, reference: Observation) -> Components:
+        """The smooth surfaces of ``reference``, cut once while it is the reference frame."""
+        if reference.index not in self._reference_surfaces:
+            self._reference_surfaces = {
+                reference.index: surface_segments(reference.depth, reference.intrinsics, self._cfg)}
+        return self._reference_surfaces[reference.index]
 
     def mask(self, obs: Observation, T_cw: Tensor, T_wc_previous: Tensor, render_static: Callable[[], RenderOutput],
              clock: Clock) -> MotionMask:
@@ -137,6 +147,7 @@ class SeparationStage:
 
     def load_state_dict(self, state: dict) -> None:
         self._hold.load_state_dict(state["hold"])
+        self._reference_surfaces = {}
         for frames, key in ((self._recent, "recent"), (self._references, "references")):
             frames.clear()
             frames.extend(RecentFrame.from_state(frame) for frame in state[key])

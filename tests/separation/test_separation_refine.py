@@ -49,12 +49,17 @@ def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor |
     alpha = torch.ones_like(depth) if alpha is None else alpha
     cfg = SeparationConfig()
     expected = map_depth(static * alpha, alpha, cfg.min_alpha)
-    identity = torch.eye(4, device=depth.device)
-    ghosts = (Ghosts.none(depth) if reference is None
-              else gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, reference, K), identity,
-                                 cfg))
+    ghosts = Ghosts.none(depth) if reference is None else ghosts_before(depth, reference, cfg)
     return motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, list(seen),
                            surface_segments(depth, K, cfg))
+
+
+def ghosts_before(depth: torch.Tensor, earlier: torch.Tensor, cfg: SeparationConfig) -> Ghosts:
+    """``gone_surfaces`` of a planar-scene frame ``depth`` against an earlier frame of depth
+    ``earlier`` seen by the same camera."""
+    identity = torch.eye(4, device=depth.device)
+    return gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, earlier, K),
+                         surface_segments(earlier, K, cfg), identity, cfg)
 
 
 def scores(grown: torch.Tensor, truth: torch.Tensor) -> tuple[float, float]:
@@ -193,12 +198,9 @@ def test_a_surface_of_an_earlier_frame_seen_past_has_gone(device):
     earlier, old = planar_scene(("box",), shifts={"box": -0.15})
     depth, earlier = depth.to(device), earlier.to(device)
     cfg = SeparationConfig()
-    identity = torch.eye(4, device=device)
-    reference = Observation(0, 0.0, None, earlier, K)
-    gone = gone_surfaces(depth, lookup(depth, identity, K), reference, identity, cfg).gone
+    gone = ghosts_before(depth, earlier, cfg).gone
     assert scores(gone, old["box"].to(device))[0] > 0.95
-    assert not gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, depth, K), identity,
-                             cfg).gone.any()
+    assert not ghosts_before(depth, depth, cfg).gone.any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -239,8 +241,7 @@ def test_a_mover_still_on_its_ghost_is_taken_whole(device):
     mapped[10:30, 10:34] = 1.5
     panel = depth < 2.0
     cfg = SeparationConfig()
-    identity = torch.eye(4, device=device)
-    ghosts = gone_surfaces(depth, lookup(depth, identity, K), Observation(0, 0.0, None, before, K), identity, cfg)
+    ghosts = ghosts_before(depth, before, cfg)
     still = torch.zeros_like(panel)
     still[11:29, 14:29] = True
     assert torch.equal(ghosts.still, still)

@@ -1,5 +1,5 @@
 """The separation stage's reference frame: a slow mover, too slow for two-frame geometry, is found
-against a frame further back; the reference survives a checkpoint."""
+against a frame further back; the reference survives a checkpoint and is cut into surfaces once."""
 
 import torch
 
@@ -7,7 +7,9 @@ from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
+from d2gslam_warp.separation import stage as stage_module
 from d2gslam_warp.separation.stage import SeparationStage
+from d2gslam_warp.separation.surfaces import surface_segments
 from d2gslam_warp.timing import Clock
 
 K = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
@@ -58,3 +60,21 @@ def test_the_reference_frames_survive_a_checkpoint():
     resumed = SeparationStage(cfg, torch.device("cpu"))
     resumed.load_state_dict(stage.state_dict())
     assert detections(cfg, range(7, 12), resumed) == detections(cfg, range(7, 12), stage) == [True] * 5
+
+
+def test_each_reference_frame_is_cut_into_surfaces_once(monkeypatch):
+    """The frames kept as references are 0, 3, 6 and 9 (baseline 3); frames 2..6 are compared with
+    frame 0, 7..9 with frame 3, 10 and 11 with frame 6. The detector fires on frames 3..11, each
+    looking for gone surfaces of its reference: the surfaces of frames 0, 3 and 6 are cut once
+    each, in that order, and the detections are those of the stage without the count."""
+    cut = []
+
+    def counted(depth, intrinsics, cfg):
+        cut.append(int((depth[10] < 2.0).nonzero()[0]) - 10)
+        return surface_segments(depth, intrinsics, cfg)
+
+    cfg = SeparationConfig(baseline_frames=3, min_area=3000.0, hold_frames=0)
+    expected = detections(cfg, range(12))
+    monkeypatch.setattr(stage_module, "surface_segments", counted)
+    assert detections(cfg, range(12)) == expected == [False, False] + [True] * 9
+    assert cut == [0, 3, 6]
