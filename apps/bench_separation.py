@@ -8,7 +8,8 @@ renders of a real map without running SLAM; with ``--map ghosts`` the movers' fi
 mapped whole too, as a run maps frame 0 (movers at rest there are in the map, moving ones leave a
 ghost where they were). With ``--insert CLIP`` the scene is instead a real static TUM clip with
 movers inserted (``d2gslam generate insert --case``; ``--case`` one of ``insert_cases.py``), its
-twin the clip itself, both resampled to ``--size`` (a 4:3 size). Every frame from the third on
+twin the clip itself, both resampled to ``--size`` (a 4:3 size); ``--case none`` separates the
+clip itself (no mover: only the masked share is measured). Every frame from the third on
 is separated by the separation stage at the true poses (the detector's hold, the carried mask
 and the reference frame as in the pipeline; masks are not revised backwards). Stages, as
 ``motion_mask`` charges them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected
@@ -59,6 +60,8 @@ WARMUP = 3
 MIN_FRAMES = 8
 TARGET_MS = 10.0
 """Issue target: detector + mask generation per 640x480 frame on an H100, default refiner."""
+NO_MOVERS = "none"
+"""``--case`` with ``--insert``: the clip as it is."""
 
 
 def seeded_map(static_seq, movers, ghosts: bool, device: str) -> StaticMap:
@@ -101,17 +104,21 @@ def bench_in(args, work: Path) -> dict:
     if args.frames < MIN_FRAMES:
         raise InputError(f"--frames: at least {MIN_FRAMES} (the first {WARMUP} are warm-up), got {args.frames}")
     if args.insert:
-        if args.case not in INSERT_CASES:
-            raise InputError(f"--case: with --insert one of {', '.join(INSERT_CASES)}, got {args.case!r}")
+        if args.case not in (*INSERT_CASES, NO_MOVERS):
+            raise InputError(f"--case: with --insert one of {', '.join(INSERT_CASES)} or {NO_MOVERS}, "
+                             f"got {args.case!r}")
         clip = open_tum_sequence(args.insert, max_frames=args.frames)
         scale = width / clip.intrinsics.width
         if round(clip.intrinsics.height * scale) != height:
             raise InputError(f"--size: {args.size} is not the aspect of {args.insert} "
                              f"({clip.intrinsics.width}x{clip.intrinsics.height})")
-        movers_dir = generate_insert(args.insert, work / "movers", seed=1, progress=False, max_frames=args.frames,
-                                     case=args.case)
-        movers = open_tum_sequence(movers_dir, scale=scale)
         static_seq = open_tum_sequence(args.insert, max_frames=args.frames, scale=scale)
+        if args.case == NO_MOVERS:
+            movers = static_seq
+        else:
+            movers_dir = generate_insert(args.insert, work / "movers", seed=1, progress=False,
+                                         max_frames=args.frames, case=args.case)
+            movers = open_tum_sequence(movers_dir, scale=scale)
     else:
         if args.case not in CASES:
             raise InputError(f"--case: one of {', '.join(CASES)} (or --insert), got {args.case!r}")
@@ -203,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--frames", type=int, default=60, help="sequence length (the motion spans it whole)")
-    parser.add_argument("--case", default="default", choices=sorted(set(CASES) | set(INSERT_CASES)),
+    parser.add_argument("--case", default="default", choices=sorted(set(CASES) | set(INSERT_CASES) | {NO_MOVERS}),
                         help="the synthetic scene, or with --insert the inserted movers")
     parser.add_argument("--insert", metavar="CLIP", help="a static TUM clip to insert the movers into "
                                                          "(e.g. ../shared/data/tum_fr1_xyz_37)")

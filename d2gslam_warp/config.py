@@ -177,10 +177,17 @@ class SeparationConfig:
     front_margin: float = doc("Motion evidence: a pixel nearer than the static map's render (where the map covers it) "
                               "by more than this, metres.", 0.05)
     agree_margin: float = doc("Motion evidence: a pixel the static map covers speaks against motion only where its "
-                              "depth is within this of the map's render (anywhere within one pixel), metres; off it "
+                              "depth is within this of the map's render (anywhere within reach), metres; off it "
                               "by more, and not in front of it by more than front_margin, it shows neither way (the "
                               "foot of a mover's face, a few centimetres in front of what stands behind it; a map a "
                               "few centimetres off).", 0.025)
+    reach: float = doc("Motion evidence: how far a static surface may lie misregistered (pose or render error, "
+                       "the sensor's mixed pixels along depth edges) and still count as where it is, pixels at "
+                       "640x480 (scaled with the image size, at least 1): the comparisons with the map's render and "
+                       "with earlier frames take the nearest (or farthest, or any agreeing) depth within this many "
+                       "pixels, and evidence counts only in square blocks twice as wide plus one, so strips up to "
+                       "twice this thin drop out (the background a mover uncovers is judged within one pixel at "
+                       "every size).", 4.0)
     depth_step: float = doc("The refiner steps between neighbours whose depths differ by at most this "
                             "share of the nearer one (within objects and surfaces).", 0.05)
     hold_frames: int = doc("For this many frames after the detector last fired, coarse regions touching the "
@@ -460,6 +467,7 @@ def validate_optimisation(config: Config) -> None:
         ("separation", ("hold_frames", "baseline_frames"), lambda v: v >= 0, "must be >= 0"),
         ("separation", ("confirm_frames",), lambda v: 1 <= v <= 254, "must be in [1, 254]"),
         ("separation", ("box_score",), lambda v: 0 <= v <= 1, "must be in [0, 1]"),
+        ("separation", ("reach",), lambda v: 0 <= v <= 32, "must be in [0, 32]"),
         ("separation", ("evidence_share", "ghost_share"), lambda v: 0 < v <= 1, "must be in (0, 1]"),
         ("separation", ("surface_angle",), lambda v: 0 < v <= 180, "must be in (0, 180]"),
         ("separation", ("surface_offset",), lambda v: v > 0, "must be positive"),

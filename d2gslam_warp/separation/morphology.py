@@ -12,7 +12,7 @@ def dilate(mask: Tensor, radius: int) -> Tensor:
     return grown[0, 0] > 0
 
 
-def eroded(mask: Tensor) -> Tensor:
-    """[H, W] bool the pixels of ``mask`` [H, W] bool whose 3 x 3 neighbourhood lies in it (pixels
-    off the image count as in it)."""
-    return ~dilate(~mask, 1)
+def eroded(mask: Tensor, radius: int = 1) -> Tensor:
+    """[H, W] bool the pixels of ``mask`` [H, W] bool whose (2 radius + 1) square neighbourhood lies
+    in it (pixels off the image count as in it)."""
+    return ~dilate(~mask, radius)

@@ -24,7 +24,15 @@ from d2gslam_warp.separation.boxes import Boxes
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import Components, connected_components
 from d2gslam_warp.separation.detector import detect_dynamic
-from d2gslam_warp.separation.evidence import Ghosts, gone_surfaces, map_depth, motion_evidence, seen_behind, seen_past
+from d2gslam_warp.separation.evidence import (
+    Ghosts,
+    gone_surfaces,
+    map_depth,
+    motion_evidence,
+    reach_of,
+    seen_behind,
+    seen_past,
+)
 from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
 from d2gslam_warp.separation.refine import carried_segments, carried_surfaces
@@ -119,10 +127,15 @@ def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_dep
     ``carry_area``, at least ``carry_share`` covered by live held pixels (younger than
     ``hold_frames``, seen in ``confirm_frames`` frames, and not behind the previous frame's surface
     by more than ``front_margin``: the background a mover uncovers is not the mover), dilated by
-    ``radius``, less ``fresh`` [H, W] bool, stay masked. Ages and counts go by depth segment."""
+    ``radius``, less ``fresh`` [H, W] bool, stay masked. Ages and counts go by depth segment.
+    Behind everything the previous frame saw within one pixel, at every image size, not within the
+    evidence's reach: a slow mover uncovers a strip a pixel or two wide per frame at 640x480, which
+    lies wholly within four pixels of the mover's old edge; counted as live, such strips were
+    carried on frame after frame and the mask trailed the inserted contact boxes (IoU 0.821, precision
+    0.848 at 640x480; 0.873 and 0.902 with one pixel)."""
     carried_age = landing.values(held.age, UNMASKED)
     seen_before = landing.values(held.seen, 0)
-    uncovered = seen_behind(landing, previous_depth, cfg.front_margin)
+    uncovered = seen_behind(landing, previous_depth, cfg.front_margin, 1)
     live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames) & ~uncovered
     segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
     large = area_at_resolution(cfg.carry_area, obs.intrinsics.width, obs.intrinsics.height)
@@ -194,15 +207,17 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         boxes = boxes.select(boxes_touching(boxes.xyxy, confirmed))
     with stage("refiner"):
         expected = map_depth(depth_render, alpha, cfg.min_alpha)
+        reach = reach_of(cfg, k)
         to_previous = lookup(obs.depth, T_pc, k)
-        passed = [seen_past(to_previous, previous.depth, cfg.geometric_threshold)]
+        passed = [seen_past(to_previous, previous.depth, cfg.geometric_threshold, reach)]
         ghosts = Ghosts.none(obs.depth)
         if reference is not None:
             to_reference = lookup(obs.depth, reference.T_rc, k)
-            passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold))
+            passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold, reach))
             ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.surfaces(), reference.T_rc, cfg)
         surfaces = surface_segments(obs.depth, k, cfg)
-        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, passed, surfaces)
+        evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, reach, ghosts, passed,
+                                   surfaces)
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, seeds, evidence))
         refined = evidence.test(refined, cfg.evidence_share)

@@ -40,3 +40,16 @@ def test_a_harder_case_without_movers_reports_the_masked_share(bench, tmp_path):
     shares = [f["masked_share"] for f in result["frames"]]
     assert all(0.0 <= s <= 1.0 for s in shares)
     assert result["masked_share"] == pytest.approx(sum(shares) / len(shares))
+
+
+def test_the_real_clip_without_movers_reports_the_masked_share(bench, tmp_path, tum_clip):
+    """``--insert CLIP --case none`` separates the clip as it is: nothing to score, every frame's
+    masked share; ``--case none`` needs ``--insert``."""
+    out = tmp_path / "n.json"
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "10", "--insert", str(tum_clip), "--case",
+                       "none", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["frames_timed"] == 10 - 2 - bench.WARMUP and result["frames_scored"] == 0
+    assert result["mask_iou"] is None and 0.0 <= result["masked_share"] <= 1.0
+    assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "10", "--case", "none", "--out",
+                       str(tmp_path / "m.json")]) == 2

@@ -181,6 +181,35 @@ def test_the_background_a_mover_uncovers_is_not_carried():
     assert torch.equal(carried.stale, box)
 
 
+def test_the_strip_a_slow_mover_uncovers_is_not_carried_at_full_resolution():
+    """At 640x480 a box (1.5 m, rows 100..299) slides 3 columns right, from columns 100..299 to
+    103..302, past a pole (2.5 m, columns 98..102) before a wall at 3 m; the held mask is the box
+    where it was (absorbed by the map: no evidence of its own). The pole's 3 uncovered columns land
+    under the held mask: 60 % of the pole, above carry_share. Only the first of them has the pole
+    within a pixel in the previous frame; the other two are behind the box seen there, uncovered,
+    so the pole is not carried (taking the farthest depth within the evidence's 4-pixel reach, all
+    three would have the pole's depth within reach and the pole would be). The box is carried."""
+    from d2gslam_warp.geometry.camera import Intrinsics
+
+    k = Intrinsics(fx=500.0, fy=500.0, cx=319.5, cy=239.5, width=640, height=480)
+    rows = slice(100, 300)
+    before = torch.full((480, 640), 3.0)
+    before[rows, 98:103] = 2.5
+    now = before.clone()
+    before[rows, 100:300] = 1.5
+    now[rows, 103:303] = 1.5
+    held = before < 2.0
+    box = now < 2.0
+    cfg = SeparationConfig()
+    obs = Observation(1, 0.0, torch.zeros(480, 640, 3), now, k)
+    landing = lookup(now, torch.eye(4), k)
+    held_mask = MotionMask(held, True, 0, True, torch.where(held, 0, UNMASKED).to(torch.uint8),
+                           torch.where(held, cfg.confirm_frames, 0).to(torch.uint8))
+    carried = carried_on(obs, held_mask, landing, before, cfg, torch.zeros_like(held), 0,
+                         surface_segments(now, k, cfg))
+    assert torch.equal(carried.stale, box)
+
+
 def test_a_box_standing_on_the_floor_is_carried_by_its_face():
     """The planar room's box stands on the floor, absorbed by the map (no evidence of its own), and
     the held mask is the box (age 0, seen in confirm_frames frames; same camera). Its depth segment

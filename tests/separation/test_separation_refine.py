@@ -6,6 +6,7 @@ from conftest import DEVICES
 from planar_scene import K, planar_scene
 
 from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.evidence import (
@@ -15,6 +16,7 @@ from d2gslam_warp.separation.evidence import (
     in_front_of_map,
     map_depth,
     motion_evidence,
+    reach_of,
     seen_behind,
     seen_past,
 )
@@ -50,7 +52,7 @@ def evidence_of(depth: torch.Tensor, static: torch.Tensor, alpha: torch.Tensor |
     cfg = SeparationConfig()
     expected = map_depth(static * alpha, alpha, cfg.min_alpha)
     ghosts = Ghosts.none(depth) if reference is None else ghosts_before(depth, reference, cfg)
-    return motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin, ghosts, list(seen),
+    return motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin, 1, ghosts, list(seen),
                            surface_segments(depth, K, cfg))
 
 
@@ -215,12 +217,41 @@ def test_evidence_comes_in_blocks(device):
     for shift, evident in ((3, False), (5, True)):
         before = torch.full_like(depth, 3.0)
         before[10:30, 20 + shift:40 + shift] = 2.0
-        seen = seen_past(lookup(depth, torch.eye(4, device=device), K), before, 0.2)
+        seen = seen_past(lookup(depth, torch.eye(4, device=device), K), before, 0.2, 1)
         strip = torch.zeros_like(seen)
         strip[10:30, 20:19 + shift] = True
         assert torch.equal(seen, strip)
         moving = evidence_of(depth, depth, seen=[seen]).moving
         assert torch.equal(moving, strip if evident else torch.zeros_like(strip))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_the_registration_tolerance_scales_with_the_image(device):
+    """A board at 2 m before a wall at 3 m, the map holding it ``shift`` columns further right
+    (a misregistered depth edge, or a mover that has moved): the frame sees ``shift`` - reach
+    columns of the board nearer than everything the map renders within reach (1 pixel at 160x120,
+    4 at 640x480, 1 at 64x48, where 4 / 10 rounds to 0), and evidence needs blocks 2 reach + 1
+    wide. At 160x120 a shift of 3 columns is no evidence and 5 are; at 640x480 four times those
+    shifts (12 and 20 columns) do the same, where a one-pixel reach would take 12 as evidence."""
+    cfg = SeparationConfig()
+    assert reach_of(cfg, Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)) == 1
+    for (width, height), shifts in (((160, 120), (3, 5)), ((640, 480), (12, 20))):
+        k = Intrinsics(width * 0.8, width * 0.8, width / 2 - 0.5, height / 2 - 0.5, width, height)
+        reach = reach_of(cfg, k)
+        assert reach == width // 160
+        depth = torch.full((height, width), 3.0, device=device)
+        rows, cols = slice(height // 4, height // 2), slice(width // 4, width // 2)
+        depth[rows, cols] = 2.0
+        for shift, evident in zip(shifts, (False, True)):
+            mapped = torch.roll(depth, shift, 1)
+            found = motion_evidence(depth, mapped, cfg.front_margin, cfg.agree_margin, reach, Ghosts.none(depth), [],
+                                    surface_segments(depth, k, cfg)).moving
+            strip = torch.zeros_like(found)
+            strip[rows, width // 4:width // 4 + shift - reach] = evident
+            assert torch.equal(found, strip)
+        misregistered = torch.roll(depth, shifts[0], 1)
+        assert motion_evidence(depth, misregistered, cfg.front_margin, cfg.agree_margin, 1, Ghosts.none(depth), [],
+                               surface_segments(depth, k, cfg)).moving.any() == (width == 640)
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -247,7 +278,7 @@ def test_a_mover_still_on_its_ghost_is_taken_whole(device):
     assert torch.equal(ghosts.still, still)
     expected = map_depth(mapped, torch.ones_like(mapped), cfg.min_alpha)
     surfaces = surface_segments(depth, K, cfg)
-    blind = motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin,
+    blind = motion_evidence(depth, expected, cfg.front_margin, cfg.agree_margin, 1,
                             Ghosts(ghosts.gone, torch.zeros_like(still)), [], surfaces)
     assert not (blind.moving & panel).any()
     assert not grow([[20.0, 20.0]], blind, depth).any()
@@ -289,8 +320,8 @@ def test_what_a_mover_uncovered_is_seen_behind(device):
     landing = lookup(now, torch.eye(4, device=device), K)
     uncovered = torch.zeros_like(now, dtype=torch.bool)
     uncovered[11:29, 11:16] = True
-    assert torch.equal(seen_behind(landing, before, 0.05), uncovered)
-    assert not seen_behind(lookup(before, torch.eye(4, device=device), K), before, 0.05).any()
+    assert torch.equal(seen_behind(landing, before, 0.05, 1), uncovered)
+    assert not seen_behind(lookup(before, torch.eye(4, device=device), K), before, 0.05, 1).any()
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -330,7 +361,7 @@ def test_depth_seen_past_is_evidence_where_the_map_has_nothing(device):
     before, _ = planar_scene(("box",))
     now, before = now.to(device), before.to(device)
     crate = masks["crate"].to(device)
-    seen = seen_past(lookup(now, torch.eye(4, device=device), K), before, 0.05)
+    seen = seen_past(lookup(now, torch.eye(4, device=device), K), before, 0.05, 1)
     assert torch.equal(seen, crate)
     evidence = evidence_of(now, now, torch.zeros_like(now), [seen])
     assert torch.equal(evidence.moving, crate)
@@ -347,8 +378,8 @@ def test_an_edge_misregistered_by_a_pixel_is_no_evidence(device):
     crate = masks["crate"].to(device)
     identity = torch.eye(4, device=device)
     landing = lookup(depth, identity, K)
-    assert not seen_past(landing, torch.roll(depth, 1, 1), 0.05).any()
-    seen = seen_past(landing, torch.roll(depth, 3, 1), 0.05)
+    assert not seen_past(landing, torch.roll(depth, 1, 1), 0.05, 1).any()
+    seen = seen_past(landing, torch.roll(depth, 3, 1), 0.05, 1)
     leading = crate & ~torch.roll(crate, 2, 1)
     assert torch.equal(seen, leading)
 
@@ -379,4 +410,4 @@ def test_unmapped_pixels_are_not_in_front_of_the_map():
     alpha[35:, 50:] = 0.2
     alpha[10:15, 5:10] = 0.2
     expected = (a | b) & (alpha > 0.5)
-    assert torch.equal(in_front_of_map(depth, map_depth(static * alpha, alpha, 0.5), 0.05), expected)
+    assert torch.equal(in_front_of_map(depth, map_depth(static * alpha, alpha, 0.5), 0.05, 1), expected)

@@ -58,7 +58,7 @@ def test_yolox_selfie_masks_people_by_colour_and_grows_other_boxes(models):
     rgb[5:31, 4:15, 0] = 0.9
     static = torch.full((48, 64), 3.0)
     k = Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)
-    evidence = motion_evidence(depth, static, 0.05, 0.025, Ghosts.none(depth), [], surface_segments(depth, k, cfg))
+    evidence = motion_evidence(depth, static, 0.05, 0.025, 1, Ghosts.none(depth), [], surface_segments(depth, k, cfg))
     boxes = Boxes(torch.tensor([[4.0, 5.0, 25.0, 30.0], [40.0, 20.0, 55.0, 40.0]]), torch.tensor([0.9, 0.8]),
                   torch.tensor([0, 32]))
     no_seeds = torch.zeros_like(depth, dtype=torch.bool)
