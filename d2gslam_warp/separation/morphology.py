@@ -12,7 +12,7 @@ def dilate(mask: Tensor, radius: int) -> Tensor:
     return grown[0, 0] > 0
 
 
-def eroded(mask: Tensor, radius: int = 1) -> Tensor:
+def eroded(mask: Tensor, radius: int) -> Tensor:
     """[H, W] bool the pixels of ``mask`` [H, W] bool whose (2 radius + 1) square neighbourhood lies
     in it (pixels off the image count as in it)."""
     return ~dilate(~mask, radius)

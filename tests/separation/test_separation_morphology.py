@@ -23,9 +23,9 @@ def test_eroded_keeps_pixels_whose_neighbourhood_is_in_the_mask():
     mask[1:5, 2:7] = True
     expected = torch.zeros_like(mask)
     expected[2:4, 3:6] = True
-    assert torch.equal(eroded(mask), expected)
+    assert torch.equal(eroded(mask, 1), expected)
     corner = torch.zeros_like(mask)
     corner[0:3, 0:3] = True
     expected = torch.zeros_like(mask)
     expected[0:2, 0:2] = True
-    assert torch.equal(eroded(corner), expected)
+    assert torch.equal(eroded(corner, 1), expected)

@@ -8,10 +8,11 @@ from conftest import DEVICES
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.eval.masks import mask_scores
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.separation.carry import lookup
-from d2gslam_warp.separation.motion_mask import UNMASKED, MotionMask, carried_on, motion_mask
+from d2gslam_warp.separation.motion_mask import UNMASKED, Carried, MotionMask, carried_on, motion_mask
 from d2gslam_warp.separation.segmenter import GeometricSegmenter
 from d2gslam_warp.separation.surfaces import surface_segments
 
@@ -61,8 +62,6 @@ def test_a_quiet_detector_keeps_masking_what_touches_the_held_mask():
     the map, carries evidence). One elsewhere prompts nothing, but the coarse part (180 px) is
     larger than sigma_d (4 px at 64x48): it joins the mask and seeds the same growth. With sigma_d
     above its area, nothing is masked."""
-    from d2gslam_warp.geometry.camera import Intrinsics
-
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
     depth = torch.full((48, 64), 3.0)
     depth[10:25, 10:30] = 1.5
@@ -99,8 +98,6 @@ def test_a_mover_near_the_map_seeds_its_own_growth():
     nothing. The box's face carries evidence on 300 pixels, more than sigma_d (4 px at 64x48): it
     seeds its own growth and is masked whole. With sigma_d above 300 px, or with the box within
     front_margin of the wall, nothing is masked."""
-    from d2gslam_warp.geometry.camera import Intrinsics
-
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
     mapped = torch.full((48, 64), 3.0)
     render = RenderOutput(torch.zeros(48, 64, 3), mapped, torch.ones_like(mapped))
@@ -124,8 +121,6 @@ def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
     detector is quiet: only carrying keeps it. A held box of age 0, seen in confirm_frames frames,
     is kept, with age 1 and the same count, and one of age hold_frames - 1 too, with age
     hold_frames; one of age hold_frames is dropped, and so is one seen in fewer frames."""
-    from d2gslam_warp.geometry.camera import Intrinsics
-
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
     depth = torch.full((48, 64), 3.0)
     depth[10:25, 10:30] = 1.5
@@ -151,14 +146,28 @@ def test_a_segment_the_map_absorbed_is_carried_for_hold_frames_at_most():
             assert not result.masked
 
 
+def confirmed_mask(moving: torch.Tensor, cfg: SeparationConfig) -> MotionMask:
+    """The mask ``moving`` [H, W] bool as held from the frame before: evidence there (age 0), seen
+    in ``confirm_frames`` frames."""
+    return MotionMask(moving, True, 0, True, torch.where(moving, 0, UNMASKED).to(torch.uint8),
+                      torch.where(moving, cfg.confirm_frames, 0).to(torch.uint8))
+
+
+def carried_behind_the_box(now: torch.Tensor, before: torch.Tensor, k: Intrinsics, cfg: SeparationConfig) -> Carried:
+    """``carried_on`` of the previous frame's box (its pixels nearer than 2 m in ``before``, held as
+    ``confirmed_mask``) into the frame of depth ``now``, seen by the same camera."""
+    obs = Observation(1, 0.0, torch.zeros(*now.shape, 3), now, k)
+    held = before < 2.0
+    return carried_on(obs, confirmed_mask(held, cfg), lookup(now, torch.eye(4), k), before, cfg,
+                      torch.zeros_like(held), 0, surface_segments(now, k, cfg))
+
+
 def test_the_background_a_mover_uncovers_is_not_carried():
     """The previous frame's mask is the box (1.5 m, rows 10..29, columns 10..29), which hid the
     right part of a board (2.5 m, columns 6..15) before a wall at 3 m; now the box is at columns
     16..35 (moving right, absorbed by the map: no evidence of its own). 60 % of the board lands
     under the held mask, above carry_share, but behind the box that stood there: the board is
     not the mover and is not carried. The box, 70 % under the held mask, is."""
-    from d2gslam_warp.geometry.camera import Intrinsics
-
     k = Intrinsics(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48)
     board = torch.zeros(48, 64, dtype=torch.bool)
     board[10:30, 6:16] = True
@@ -168,17 +177,10 @@ def test_the_background_a_mover_uncovers_is_not_carried():
     now = torch.full((48, 64), 3.0)
     now[board] = 2.5
     now[10:30, 16:36] = 1.5
-    held = before < 2.0
-    box = now < 2.0
     cfg = SeparationConfig()
-    obs = Observation(1, 0.0, torch.zeros(48, 64, 3), now, k)
     landing = lookup(now, torch.eye(4), k)
-    assert float((landing.values(held, False) & board).sum() / board.sum()) >= cfg.carry_share
-    held_mask = MotionMask(held, True, 0, True, torch.where(held, 0, UNMASKED).to(torch.uint8),
-                           torch.where(held, cfg.confirm_frames, 0).to(torch.uint8))
-    carried = carried_on(obs, held_mask, landing, before, cfg, torch.zeros_like(held), 0,
-                         surface_segments(now, k, cfg))
-    assert torch.equal(carried.stale, box)
+    assert float((landing.values(before < 2.0, False) & board).sum() / board.sum()) >= cfg.carry_share
+    assert torch.equal(carried_behind_the_box(now, before, k, cfg).stale, now < 2.0)
 
 
 def test_the_strip_a_slow_mover_uncovers_is_not_carried_at_full_resolution():
@@ -189,8 +191,6 @@ def test_the_strip_a_slow_mover_uncovers_is_not_carried_at_full_resolution():
     within a pixel in the previous frame; the other two are behind the box seen there, uncovered,
     so the pole is not carried (taking the farthest depth within the evidence's 4-pixel reach, all
     three would have the pole's depth within reach and the pole would be). The box is carried."""
-    from d2gslam_warp.geometry.camera import Intrinsics
-
     k = Intrinsics(fx=500.0, fy=500.0, cx=319.5, cy=239.5, width=640, height=480)
     rows = slice(100, 300)
     before = torch.full((480, 640), 3.0)
@@ -198,16 +198,7 @@ def test_the_strip_a_slow_mover_uncovers_is_not_carried_at_full_resolution():
     now = before.clone()
     before[rows, 100:300] = 1.5
     now[rows, 103:303] = 1.5
-    held = before < 2.0
-    box = now < 2.0
-    cfg = SeparationConfig()
-    obs = Observation(1, 0.0, torch.zeros(480, 640, 3), now, k)
-    landing = lookup(now, torch.eye(4), k)
-    held_mask = MotionMask(held, True, 0, True, torch.where(held, 0, UNMASKED).to(torch.uint8),
-                           torch.where(held, cfg.confirm_frames, 0).to(torch.uint8))
-    carried = carried_on(obs, held_mask, landing, before, cfg, torch.zeros_like(held), 0,
-                         surface_segments(now, k, cfg))
-    assert torch.equal(carried.stale, box)
+    assert torch.equal(carried_behind_the_box(now, before, k, SeparationConfig()).stale, now < 2.0)
 
 
 def test_a_box_standing_on_the_floor_is_carried_by_its_face():
@@ -223,8 +214,7 @@ def test_a_box_standing_on_the_floor_is_carried_by_its_face():
     cfg = SeparationConfig()
     obs = Observation(1, 0.0, torch.zeros(*depth.shape, 3), depth, K)
     landing = lookup(depth, torch.eye(4), K)
-    held = MotionMask(box, True, 0, True, torch.where(box, 0, UNMASKED).to(torch.uint8),
-                      torch.where(box, cfg.confirm_frames, 0).to(torch.uint8))
+    held = confirmed_mask(box, cfg)
     surfaces = surface_segments(depth, K, cfg)
     no_surfaces = SeparationConfig(carry_area=640.0 * 480.0)
     carried = carried_on(obs, held, landing, depth, cfg, torch.zeros_like(box), 0, surfaces)
