@@ -10,18 +10,20 @@ ghost where they were). With ``--insert CLIP`` the scene is instead a real stati
 movers inserted (``d2gslam generate insert --case``; ``--case`` one of ``insert_cases.py``), its
 twin the clip itself, both resampled to ``--size`` (a 4:3 size); ``--case none`` separates the
 clip itself (no mover: only the masked share is measured). Every frame from the third on
-is separated by the separation stage at the true poses (the detector's hold, the carried mask
-and the reference frame as in the pipeline; masks are not revised backwards). Stages, as
-``motion_mask`` charges them: ``r_g`` (geometry residual), ``detector_ccl`` (its connected
-components and area test), ``r_p`` (static-map render + prediction residual + tau_d),
-``prompts`` (coarse components, box detector when the segmenter has one, filtering),
-``refiner`` (surfaces, gone surfaces of the reference, evidence, segmenter, union, dilation),
-``carry`` (the held mask carried into the frame). The first three frames are warm-up (kernel
-loading) and are not timed.
+is separated by the separation stage at the true poses (the detector's hold, the carried mask,
+the reference frame and the revision of the recent frames' masks as in the pipeline, where
+tracking at the true poses never fails). Stages, as ``motion_mask`` charges them: ``r_g``
+(geometry residual), ``detector_ccl`` (its connected components and area test), ``r_p``
+(static-map render + prediction residual + tau_d), ``prompts`` (coarse components, box detector
+when the segmenter has one, filtering), ``refiner`` (surfaces, gone surfaces of the reference,
+evidence, segmenter, union, dilation), ``carry`` (the held mask carried into the frame), and the
+stage's ``revise``. The first three frames are warm-up (kernel loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and
 writes JSON with every frame's times, IoU/precision/recall against the generator's masks (means over
-the frames with a mover) and the share of the image masked (mean over all timed frames).
+the frames with a mover) and the share of the image masked (mean over all timed frames), each
+twice: of the mask a frame got when it was separated (online: what tracking used) and of its
+final mask, after the later frames revised it (what a run writes and maps with).
 
 Usage: ``python apps/bench_separation.py --device cuda:0 --size 640x480 --out bench_separation.json
 [--case contact] [--map ghosts] [--insert ../shared/data/tum_fr1_xyz_37 --frames 37 --case slow]
@@ -55,7 +57,7 @@ from d2gslam_warp.resolution import area_at_resolution
 from d2gslam_warp.separation.stage import SeparationStage
 from d2gslam_warp.timing import Clock
 
-STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner", "carry")
+STAGES = ("r_g", "detector_ccl", "r_p", "prompts", "refiner", "carry", "revise")
 WARMUP = 3
 MIN_FRAMES = 8
 TARGET_MS = 10.0
@@ -133,7 +135,7 @@ def bench_in(args, work: Path) -> dict:
     gt = movers.gt_poses()
     static = seeded_map(static_seq, movers, args.map == "ghosts", args.device)
     cfg = separation_config(args)
-    frames = []
+    frames, final, truth = [], {}, {}
     separation = SeparationStage(cfg, torch.device(args.device))
     T_wc = [torch.tensor(pose, dtype=torch.float32, device=args.device) for pose in gt]
     separation.start(Observation.from_frame(movers[1], k, args.device), se3_inverse(T_wc[1]))
@@ -148,9 +150,9 @@ def bench_in(args, work: Path) -> dict:
 
         clock = Clock(args.device, synchronise=True)
         mask = separation.mask(obs, T_cw, T_wc[i - 1], render_static, clock)
-        separation.accept(obs, T_cw, mask, False, clock)
-        if args.masks:
-            write_mask_atomic(Path(args.masks) / f"{frame.timestamp:.6f}.png", mask.moving.cpu().numpy())
+        for revised in separation.accept(obs, T_cw, mask, True, clock):
+            final[revised.index] = revised.mask
+        final[i], truth[i] = mask.moving, frame.motion_mask_gt
         record = {"frame": i, "detected": mask.detected, "generated": "refiner" in clock.ms,
                   "ms": clock.ms, "total_ms": sum(clock.ms.values()),
                   "masked_share": float(mask.moving.float().mean())}
@@ -158,6 +160,14 @@ def bench_in(args, work: Path) -> dict:
             record.update(mask_scores(mask.moving.cpu().numpy(), frame.motion_mask_gt))
         if i - 2 >= WARMUP:
             frames.append(record)
+    for record in frames:
+        i = record["frame"]
+        record["final_masked_share"] = float(final[i].float().mean())
+        if "iou" in record:
+            record["final"] = mask_scores(final[i].cpu().numpy(), truth[i])
+    if args.masks:
+        for i, moving in final.items():
+            write_mask_atomic(Path(args.masks) / f"{movers.timestamps[i]:.6f}.png", moving.cpu().numpy())
     masked = [f for f in frames if f["generated"]]
     quiet = [f for f in frames if not f["generated"]]
     scored = [f for f in frames if "iou" in f]
@@ -178,6 +188,10 @@ def bench_in(args, work: Path) -> dict:
         "mask_precision": statistics.fmean(f["precision"] for f in scored) if scored else None,
         "mask_recall": statistics.fmean(f["recall"] for f in scored) if scored else None,
         "masked_share": statistics.fmean(f["masked_share"] for f in frames),
+        "final_mask_iou": statistics.fmean(f["final"]["iou"] for f in scored) if scored else None,
+        "final_mask_precision": statistics.fmean(f["final"]["precision"] for f in scored) if scored else None,
+        "final_mask_recall": statistics.fmean(f["final"]["recall"] for f in scored) if scored else None,
+        "final_masked_share": statistics.fmean(f["final_masked_share"] for f in frames),
         "frames_scored": len(scored), "target_ms": TARGET_MS, "frames": frames,
     }
 
@@ -199,10 +213,12 @@ def print_table(result: dict) -> None:
     quiet = result["total_ms_quiet"]
     if quiet:
         print(f"{'quiet frames':<14}{quiet['median']:>11.2f}{quiet['mean']:>10.2f}   (detector only)")
-    if result["mask_iou"] is not None:
-        print(f"mask over {result['frames_scored']} frames with a mover: IoU {result['mask_iou']:.3f}, precision "
-              f"{result['mask_precision']:.3f}, recall {result['mask_recall']:.3f}")
-    print(f"masked share of the image over all timed frames: {100 * result['masked_share']:.2f} %")
+    for name, key in (("online", ""), ("final", "final_")):
+        if result["mask_iou"] is not None:
+            print(f"{name} mask over {result['frames_scored']} frames with a mover: "
+                  f"IoU {result[key + 'mask_iou']:.3f}, precision {result[key + 'mask_precision']:.3f}, "
+                  f"recall {result[key + 'mask_recall']:.3f}")
+        print(f"{name} masked share of the image over all timed frames: {100 * result[key + 'masked_share']:.2f} %")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--models", help="folder with yolox_nano.onnx and selfie_segmentation.onnx")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a separation setting, e.g. --set evidence_share=0.3 (repeatable)")
-    parser.add_argument("--masks", help="also write every frame's mask here (8-bit PNG, 255 = moving)")
+    parser.add_argument("--masks", help="also write every frame's final mask here (8-bit PNG, 255 = moving)")
     parser.add_argument("--out", default="bench_separation.json")
     args = parser.parse_args(argv)
     return report("bench_separation", lambda: bench(args), print_table, args.out)

@@ -10,7 +10,10 @@ the map stopped counting as able to show evidence and the background a mover unc
 being carried, and again when pixels still on a gone surface became evidence, evidence came to
 count only in 3 x 3 blocks and surfaces with enough of it came to seed the growth, and again
 when pixels a few centimetres off the map's render stopped counting against motion
-(``separation.agree_margin``), the last change that meant to change results (``git log
+(``separation.agree_margin``), and again when revision came to carry masks back only onto the
+same points, by surfaces too, and only what had evidence in its frame (the synthetic mover run:
+ATE 4.66 -> 4.15 cm, final mask IoU 0.942 -> 0.941; the other two unchanged bit for bit), the
+last change that meant to change results (``git log
 tests/fixtures/pipeline_reference.json`` names the commit).
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and

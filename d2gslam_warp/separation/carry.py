@@ -37,6 +37,19 @@ class Lookup:
         looked_up = values_prev[self.v, self.u]
         return torch.where(self.inside, looked_up, torch.full_like(looked_up, fill))
 
+    def agrees(self, depth_prev: Tensor, margin: float, reach: int) -> Tensor:
+        """[H, W] bool pixels landing within ``margin`` metres, along the other camera's axis, of
+        its depth ``depth_prev`` [H, W] (metres, 0 = none) somewhere within ``reach`` pixels of
+        where they land: the other frame saw the same point, as far as depth and registration
+        tell (not what stood in front of it or behind it then)."""
+        height, width = depth_prev.shape
+        agree = torch.zeros_like(self.inside)
+        for dv in range(-reach, reach + 1):
+            for du in range(-reach, reach + 1):
+                there = depth_prev[(self.v + dv).clamp(0, height - 1), (self.u + du).clamp(0, width - 1)]
+                agree |= (there > 0) & ((self.z - there).abs() <= margin)
+        return agree & self.inside
+
 
 def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
     """Back-project every current pixel with its depth, move it into the other camera and round
@@ -61,10 +74,3 @@ def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
     vp = torch.round(k.fy * x_p[..., 1] / z_safe + k.cy).long()
     inside = ahead & (up >= 0) & (up < width) & (vp >= 0) & (vp < height)
     return Lookup(vp.clamp(0, height - 1), up.clamp(0, width - 1), inside, z)
-
-
-def carry_mask(depth: Tensor, mask_prev: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Tensor:
-    """[H, W] bool current pixels that land on a pixel of the other frame's ``mask_prev`` [H, W]
-    bool (``lookup``): False where the pixel has no depth or lands behind that camera or off its
-    image."""
-    return lookup(depth, T_pc, intrinsics).values(mask_prev, False)

@@ -35,7 +35,7 @@ from d2gslam_warp.separation.evidence import (
 )
 from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
-from d2gslam_warp.separation.refine import carried_segments, carried_surfaces
+from d2gslam_warp.separation.refine import carried_regions
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
 from d2gslam_warp.separation.segmenter import Prompts, Segmenter
 from d2gslam_warp.separation.surfaces import surface_segments
@@ -73,6 +73,12 @@ class MotionMask:
     def confirmed(self, frames: int) -> Tensor:
         """[H, W] bool masked pixels seen in at least ``frames`` frames."""
         return self.moving & (self.seen >= frames)
+
+    def revisable(self, frames: int) -> Tensor:
+        """[H, W] bool confirmed pixels (``confirmed``) with evidence of their own in this frame
+        (age 0): what revision carries back. A segment kept only by carrying vouches for nothing
+        in the frames before: carried back, a wrong one would spread over the whole window."""
+        return self.confirmed(frames) & (self.age == 0)
 
     def state_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -137,9 +143,7 @@ def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_dep
     seen_before = landing.values(held.seen, 0)
     uncovered = seen_behind(landing, previous_depth, cfg.front_margin, 1)
     live = (carried_age < cfg.hold_frames) & (seen_before >= cfg.confirm_frames) & ~uncovered
-    segments, whole = carried_segments(live, obs.depth, cfg.depth_step, cfg.carry_share)
-    large = area_at_resolution(cfg.carry_area, obs.intrinsics.width, obs.intrinsics.height)
-    whole = whole | carried_surfaces(live, surfaces, cfg.carry_share, large)
+    segments, whole = carried_regions(live, obs.depth, surfaces, cfg, obs.intrinsics)
     labels = segments.labels.long()
     youngest = torch.full((segments.count + 1,), UNMASKED, dtype=torch.int16, device=labels.device)
     youngest = youngest.scatter_reduce(0, labels[live], carried_age[live].to(torch.int16), "amin")

@@ -14,6 +14,9 @@ prompt). Category-agnostic: balloons and boxes are grown like people.
 import torch
 from torch import Tensor
 
+from d2gslam_warp.config import SeparationConfig
+from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.resolution import area_at_resolution
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.evidence import Evidence
 
@@ -24,17 +27,23 @@ def depth_segments(depth: Tensor, max_step: float) -> Components:
     return connected_components(depth > 0, 4, depth, max_step, measure=False)
 
 
-def grow_carried(carried: Tensor, depth: Tensor, max_step: float, min_share: float) -> Tensor:
-    """[H, W] bool union of the depth segments of ``depth`` of which at least ``min_share`` is in
-    the ``carried`` [H, W] bool mask."""
-    return carried_segments(carried, depth, max_step, min_share)[1]
-
-
 def carried_segments(carried: Tensor, depth: Tensor, max_step: float, min_share: float) -> tuple[Components, Tensor]:
     """The depth segments of ``depth`` and [H, W] bool the union of those of which at least
     ``min_share`` is in the ``carried`` [H, W] bool mask."""
     segments = depth_segments(depth, max_step)
     return segments, covered_components(segments, carried, min_share)[segments.labels.long()]
+
+
+def carried_regions(carried: Tensor, depth: Tensor, surfaces: Components, cfg: SeparationConfig,
+                    intrinsics: Intrinsics) -> tuple[Components, Tensor]:
+    """The depth segments of ``depth`` [H, W] (metres, 0 = none) and [H, W] bool what the
+    ``carried`` [H, W] bool mask keeps of the frame: the depth segments and the ``surfaces``
+    (``surfaces.surface_segments``) larger than ``separation.carry_area`` of which at least
+    ``separation.carry_share`` is carried (forward, ``motion_mask.carried_on``, and back,
+    ``revise.revise_backwards``)."""
+    segments, whole = carried_segments(carried, depth, cfg.depth_step, cfg.carry_share)
+    large = area_at_resolution(cfg.carry_area, intrinsics.width, intrinsics.height)
+    return segments, whole | carried_surfaces(carried, surfaces, cfg.carry_share, large)
 
 
 def carried_surfaces(carried: Tensor, surfaces: Components, min_share: float, min_area: float) -> Tensor:

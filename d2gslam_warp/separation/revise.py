@@ -2,15 +2,21 @@
 
 Two-frame geometry finds a slow mover only once it has moved enough, often a few frames after it
 came into view, and meanwhile those frames were tracked and mapped with the mover in them (frame 0
-always is: nothing can be seen to move yet). Once a frame's mask holds the mover, confirmed over
-``separation.confirm_frames`` frames (a false detection of one frame is not spread over others),
-it is carried back one frame at a time (``carry.carry_mask`` through the estimated relative pose,
-each earlier frame's depth-continuous segments taken whole where mostly covered,
-``refine.grow_carried``) for as long as it reaches a segment, over a window of recent frames; the
-frames it reaches that already hold it are walked through. The caller takes the added pixels out
-of the keyframes among them and the Gaussians mapped from there out of the map.
+always is: nothing can be seen to move yet). Once a frame's mask holds the mover with evidence of
+its own, confirmed over ``separation.confirm_frames`` frames (``MotionMask.revisable``: a false
+detection of one frame, or a segment kept only by carrying, is not spread over others), it is
+carried back one frame at a time through the estimated relative pose, onto the earlier frame's
+pixels that land on it at its depth (within ``separation.agree_margin``, anywhere within
+``separation.reach`` pixels: the same point in both
+frames, so a mover that moved on is not carried onto what it covers later), and each earlier
+frame keeps the depth segments and the large smooth surfaces mostly covered
+(``refine.carried_regions``, as carrying forward does: a box on a table is one depth segment with
+the table but a surface of its own), for as long as it reaches one, over a window of recent
+frames; the frames it reaches that already hold it are walked through. The caller takes the added
+pixels out of the keyframes among them and the Gaussians mapped from there out of the map.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from torch import Tensor
@@ -19,9 +25,11 @@ from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.resolution import length_at_resolution
-from d2gslam_warp.separation.carry import carry_mask
+from d2gslam_warp.separation.carry import lookup
+from d2gslam_warp.separation.components import Components
+from d2gslam_warp.separation.evidence import reach_of
 from d2gslam_warp.separation.morphology import dilate
-from d2gslam_warp.separation.refine import grow_carried
+from d2gslam_warp.separation.refine import carried_regions
 
 
 @dataclass
@@ -46,28 +54,32 @@ class RecentFrame:
         return cls(Observation.from_state(state["obs"]), state["T_cw"], state["moving"])
 
 
-def revise_backwards(recent: list[RecentFrame], confirmed: Tensor,
+def revise_backwards(recent: list[RecentFrame], confirmed: Tensor, surfaces: Callable[[Observation], Components],
                      cfg: SeparationConfig) -> list[tuple[RecentFrame, Tensor]]:
-    """Carry ``confirmed`` [H, W] bool, the confirmed part of the last frame's mask, back through
-    the earlier frames of ``recent`` (oldest first), updating their ``moving`` masks in place.
+    """Carry ``confirmed`` [H, W] bool, the revisable part of the last frame's mask
+    (``MotionMask.revisable``), back through the earlier frames of ``recent`` (oldest first),
+    updating their ``moving`` masks in place; ``surfaces`` gives a frame's smooth surfaces
+    (``surfaces.surface_segments``).
 
     Returns:
         (frame, added [H, W] bool pixels) for each earlier frame whose mask grew, newest first; the
-        walk stops at the first frame where the carried mask covers no segment.
+        walk stops at the first frame where the carried mask keeps nothing.
     """
     revised = []
-    carried_from, T_lw = confirmed, recent[-1].T_cw
+    carried_from, later = confirmed, recent[-1]
     for earlier in reversed(recent[:-1]):
         k = earlier.obs.intrinsics
-        carried = carry_mask(earlier.obs.depth, carried_from, T_lw @ se3_inverse(earlier.T_cw), k)
+        landing = lookup(earlier.obs.depth, later.T_cw @ se3_inverse(earlier.T_cw), k)
+        same_point = landing.agrees(later.obs.depth, cfg.agree_margin, reach_of(cfg, k))
+        carried = landing.values(carried_from, False) & same_point
         if not bool(carried.any()):
             break
-        grown = grow_carried(carried, earlier.obs.depth, cfg.depth_step, cfg.carry_share)
+        grown = carried_regions(carried, earlier.obs.depth, surfaces(earlier.obs), cfg, k)[1]
         if not bool(grown.any()):
             break
         added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.moving
         if bool(added.any()):
             earlier.moving = earlier.moving | added
             revised.append((earlier, added))
-        carried_from, T_lw = grown, earlier.T_cw
+        carried_from, later = grown, earlier
     return revised

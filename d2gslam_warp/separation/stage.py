@@ -3,12 +3,13 @@
 It owns the segmenter, the detector's hold (``hold.py``), the revision window: the last
 ``separation.hold_frames + 1`` frames with their poses and masks (``revise.py``), and the reference
 frames of the long baseline: one kept every ``separation.baseline_frames`` frames, the older of the
-last two compared with each frame (``motion_mask.Reference``; its smooth surfaces are cut once), so
+last two compared with each frame (``motion_mask.Reference``), so
 a frame is compared with one between ``baseline_frames`` and twice that many frames back (the first
 frame, before that). The mask of a frame is computed at the predicted pose and, once tracking has
 run, again at the tracked pose (``separation.recheck``); the second one is the mask the frame keeps
 (``accept``): it is held for the next frame, mapped with and written. A mispredicted pose makes
 whole surfaces look as if they had moved, which is why the first mask only guides tracking.
+The smooth surfaces of a reference frame and of the frames revision walks through are cut once.
 """
 
 from collections import deque
@@ -60,7 +61,7 @@ class SeparationStage:
         self._hold = Hold(cfg.hold_frames)
         self._recent: deque[RecentFrame] = deque(maxlen=cfg.hold_frames + 1)
         self._references: deque[RecentFrame] = deque(maxlen=2)
-        self._reference_surfaces: dict[int, Components] = {}
+        self._surfaces: dict[int, Components] = {}
 
     @property
     def window(self) -> int:
@@ -95,12 +96,14 @@ class SeparationStage:
         frame = self._references[0]
         return Reference(frame.obs, frame.T_cw @ se3_inverse(T_cw), lambda: self._surfaces_of(frame.obs))
 
-    def _surfaces_of(self, reference: Observation) -> Components:
-        """The smooth surfaces of ``reference``, cut once while it is the reference frame."""
-        if reference.index not in self._reference_surfaces:
-            self._reference_surfaces = {
-                reference.index: surface_segments(reference.depth, reference.intrinsics, self._cfg)}
-        return self._reference_surfaces[reference.index]
+    def _surfaces_of(self, frame: Observation) -> Components:
+        """The smooth surfaces of ``frame``, a reference frame or one in the revision window, cut
+        once while it is either (those of the frames that left both are dropped)."""
+        if frame.index not in self._surfaces:
+            kept = {f.obs.index for f in (*self._recent, *self._references)}
+            self._surfaces = {i: s for i, s in self._surfaces.items() if i in kept}
+            self._surfaces[frame.index] = surface_segments(frame.depth, frame.intrinsics, self._cfg)
+        return self._surfaces[frame.index]
 
     def mask(self, obs: Observation, T_cw: Tensor, T_wc_previous: Tensor, render_static: Callable[[], RenderOutput],
              clock: Clock) -> MotionMask:
@@ -123,7 +126,8 @@ class SeparationStage:
                clock: Clock) -> list[RevisedMask]:
         """Keep ``mask`` as the frame's mask (held for the next frame, in the revision window at the
         frame's pose ``T_cw`` [4, 4]) and, with ``revise`` (tracking succeeded), carry its confirmed
-        part back over the recent frames (timed as ``revise`` by ``clock``); returns the masks
+        part with evidence of its own back over the recent frames (``MotionMask.revisable``, timed
+        as ``revise`` by ``clock``); returns the masks
         that revision changed, newest first."""
         self._hold.remember(mask)
         self._recent.append(RecentFrame(obs, T_cw, mask.moving))
@@ -131,7 +135,8 @@ class SeparationStage:
         if not (revise and self._cfg.enabled and mask.masked):
             return []
         with clock.stage("revise"):
-            revised = revise_backwards(list(self._recent), mask.confirmed(self._cfg.confirm_frames), self._cfg)
+            revised = revise_backwards(list(self._recent), mask.revisable(self._cfg.confirm_frames),
+                                       self._surfaces_of, self._cfg)
         return [RevisedMask(frame.obs.index, frame.moving, added) for frame, added in revised]
 
     def follow(self, motion: Tensor, keyframe_of: dict[int, int]) -> None:
@@ -147,7 +152,7 @@ class SeparationStage:
 
     def load_state_dict(self, state: dict) -> None:
         self._hold.load_state_dict(state["hold"])
-        self._reference_surfaces = {}
+        self._surfaces = {}
         for frames, key in ((self._recent, "recent"), (self._references, "references")):
             frames.clear()
             frames.extend(RecentFrame.from_state(frame) for frame in state[key])

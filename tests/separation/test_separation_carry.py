@@ -7,7 +7,7 @@ from conftest import DEVICES
 
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_exp
-from d2gslam_warp.separation.carry import carry_mask
+from d2gslam_warp.separation.carry import lookup
 
 K = Intrinsics(fx=50.0, fy=52.0, cx=31.5, cy=23.5, width=64, height=48)
 
@@ -42,7 +42,7 @@ def test_a_sideways_step_shifts_the_mask_by_its_parallax(device):
     prev[35:40, 2:6] = True
     T_pc = torch.eye(4)
     T_pc[0, 3] = 0.16
-    carried = carry_mask(depth.to(device), prev.to(device), T_pc.to(device), K).cpu()
+    carried = lookup(depth.to(device), T_pc.to(device), K).values(prev.to(device), False).cpu()
     expected = torch.zeros_like(prev)
     expected[10:20, 16:26] = True
     expected[35:40, 5:2] = True  # the second box lands on pixels without depth: nothing carried
@@ -56,7 +56,7 @@ def test_carry_matches_a_per_pixel_reference_under_a_random_pose(device):
     depth[torch.rand(48, 64, generator=g) < 0.1] = 0.0
     prev = torch.rand(48, 64, generator=g) < 0.3
     T_pc = se3_exp(torch.tensor([0.05, -0.03, 0.04, 0.02, -0.03, 0.01], dtype=torch.float64)).float()
-    carried = carry_mask(depth.to(device), prev.to(device), T_pc.to(device), K).cpu().numpy()
+    carried = lookup(depth.to(device), T_pc.to(device), K).values(prev.to(device), False).cpu().numpy()
     reference = carry_reference(depth.numpy(), prev.numpy(), T_pc.double().numpy())
     assert (carried != reference).mean() < 1e-3  # float32 rounding may flip a pixel on a half-pixel boundary
     assert reference.sum() > 500

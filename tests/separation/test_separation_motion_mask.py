@@ -220,3 +220,24 @@ def test_a_box_standing_on_the_floor_is_carried_by_its_face():
     carried = carried_on(obs, held, landing, depth, cfg, torch.zeros_like(box), 0, surfaces)
     assert torch.equal(carried.stale, box)
     assert not carried_on(obs, held, landing, depth, no_surfaces, torch.zeros_like(box), 0, surfaces).stale.any()
+
+
+def test_only_pixels_with_evidence_in_their_frame_are_revised_back():
+    """Of a mask with a fresh part (age 0) and a part kept only by carrying (age 3), both seen in
+    two frames, and a fresh part seen once, revision takes the first only."""
+    fresh_seen = torch.zeros(48, 64, dtype=torch.bool)
+    fresh_seen[5:10, 5:10] = True
+    carried = torch.zeros_like(fresh_seen)
+    carried[20:25, 5:10] = True
+    fresh_once = torch.zeros_like(fresh_seen)
+    fresh_once[30:35, 5:10] = True
+    moving = fresh_seen | carried | fresh_once
+    age = torch.full((48, 64), UNMASKED, dtype=torch.uint8)
+    age[fresh_seen | fresh_once] = 0
+    age[carried] = 3
+    seen = torch.zeros(48, 64, dtype=torch.uint8)
+    seen[fresh_seen | carried] = 2
+    seen[fresh_once] = 1
+    mask = MotionMask(moving, True, 0, True, age, seen)
+    assert torch.equal(mask.revisable(2), fresh_seen)
+    assert torch.equal(mask.confirmed(2), fresh_seen | carried)

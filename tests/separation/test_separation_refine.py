@@ -20,7 +20,7 @@ from d2gslam_warp.separation.evidence import (
     seen_behind,
     seen_past,
 )
-from d2gslam_warp.separation.refine import grow_carried, grow_prompts
+from d2gslam_warp.separation.refine import carried_segments, grow_prompts
 from d2gslam_warp.separation.surfaces import surface_segments
 
 
@@ -400,8 +400,8 @@ def test_a_segment_mostly_under_the_carried_mask_is_taken_whole(device):
     depth, static, a, b = scene(device)
     carried = torch.zeros_like(a)
     carried[10:30, 3:14] = True
-    assert torch.equal(grow_carried(carried, depth, 0.05, 0.5), a)
-    assert not grow_carried(carried, depth, 0.05, 0.7).any()
+    assert torch.equal(carried_segments(carried, depth, 0.05, 0.5)[1], a)
+    assert not carried_segments(carried, depth, 0.05, 0.7)[1].any()
 
 
 def test_unmapped_pixels_are_not_in_front_of_the_map():
