@@ -37,18 +37,23 @@ class Lookup:
         looked_up = values_prev[self.v, self.u]
         return torch.where(self.inside, looked_up, torch.full_like(looked_up, fill))
 
-    def agrees(self, depth_prev: Tensor, margin: float, reach: int) -> Tensor:
-        """[H, W] bool pixels landing within ``margin`` metres, along the other camera's axis, of
-        its depth ``depth_prev`` [H, W] (metres, 0 = none) somewhere within ``reach`` pixels of
-        where they land: the other frame saw the same point, as far as depth and registration
-        tell (not what stood in front of it or behind it then)."""
+    def agreeing(self, where: Tensor, depth_prev: Tensor, margin: float, reach: int) -> Tensor:
+        """[H, W] bool the pixels of ``where`` [H, W] bool landing within ``margin`` metres, along
+        the other camera's axis, of its depth ``depth_prev`` [H, W] (metres, 0 = none) somewhere
+        within ``reach`` pixels of where they land: the other frame saw the same point, as far as
+        depth and registration tell (not what stood in front of it or behind it then). Only the
+        pixels of ``where`` are compared (a mover's, a small share of the image)."""
         height, width = depth_prev.shape
-        agree = torch.zeros_like(self.inside)
+        at = (where & self.inside).nonzero(as_tuple=True)
+        v, u, z = self.v[at], self.u[at], self.z[at]
+        agree = torch.zeros_like(z, dtype=torch.bool)
         for dv in range(-reach, reach + 1):
             for du in range(-reach, reach + 1):
-                there = depth_prev[(self.v + dv).clamp(0, height - 1), (self.u + du).clamp(0, width - 1)]
-                agree |= (there > 0) & ((self.z - there).abs() <= margin)
-        return agree & self.inside
+                there = depth_prev[(v + dv).clamp(0, height - 1), (u + du).clamp(0, width - 1)]
+                agree |= (there > 0) & ((z - there).abs() <= margin)
+        agreeing = torch.zeros_like(where)
+        agreeing[at] = agree
+        return agreeing
 
 
 def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:

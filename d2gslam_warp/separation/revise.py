@@ -7,13 +7,13 @@ its own, confirmed over ``separation.confirm_frames`` frames (``MotionMask.revis
 detection of one frame, or a segment kept only by carrying, is not spread over others), it is
 carried back one frame at a time through the estimated relative pose, onto the earlier frame's
 pixels that land on it at its depth (within ``separation.agree_margin``, anywhere within
-``separation.reach`` pixels: the same point in both
-frames, so a mover that moved on is not carried onto what it covers later), and each earlier
-frame keeps the depth segments and the large smooth surfaces mostly covered
-(``refine.carried_regions``, as carrying forward does: a box on a table is one depth segment with
-the table but a surface of its own), for as long as it reaches one, over a window of recent
-frames; the frames it reaches that already hold it are walked through. The caller takes the added
-pixels out of the keyframes among them and the Gaussians mapped from there out of the map.
+``separation.reach`` pixels: the same point in both frames, so a mover that moved on is not
+carried onto what it covers later), and each earlier frame keeps the depth segments and the large
+smooth surfaces mostly covered (``refine.carried_regions``, as carrying forward does: a box on a
+table is one depth segment with the table but a surface of its own), for as long as it reaches
+one, over a window of recent frames; the frames it reaches that already hold it are walked
+through. The caller takes the added pixels out of the keyframes among them and the Gaussians
+mapped from there out of the map.
 """
 
 from collections.abc import Callable
@@ -70,8 +70,8 @@ def revise_backwards(recent: list[RecentFrame], confirmed: Tensor, surfaces: Cal
     for earlier in reversed(recent[:-1]):
         k = earlier.obs.intrinsics
         landing = lookup(earlier.obs.depth, later.T_cw @ se3_inverse(earlier.T_cw), k)
-        same_point = landing.agrees(later.obs.depth, cfg.agree_margin, reach_of(cfg, k))
-        carried = landing.values(carried_from, False) & same_point
+        carried = landing.agreeing(landing.values(carried_from, False), later.obs.depth, cfg.agree_margin,
+                                   reach_of(cfg, k))
         if not bool(carried.any()):
             break
         grown = carried_regions(carried, earlier.obs.depth, surfaces(earlier.obs), cfg, k)[1]

@@ -3,13 +3,13 @@
 It owns the segmenter, the detector's hold (``hold.py``), the revision window: the last
 ``separation.hold_frames + 1`` frames with their poses and masks (``revise.py``), and the reference
 frames of the long baseline: one kept every ``separation.baseline_frames`` frames, the older of the
-last two compared with each frame (``motion_mask.Reference``), so
-a frame is compared with one between ``baseline_frames`` and twice that many frames back (the first
-frame, before that). The mask of a frame is computed at the predicted pose and, once tracking has
-run, again at the tracked pose (``separation.recheck``); the second one is the mask the frame keeps
-(``accept``): it is held for the next frame, mapped with and written. A mispredicted pose makes
-whole surfaces look as if they had moved, which is why the first mask only guides tracking.
-The smooth surfaces of a reference frame and of the frames revision walks through are cut once.
+last two compared with each frame (``motion_mask.Reference``), so a frame is compared with one
+between ``baseline_frames`` and twice that many frames back (the first frame, before that). The
+mask of a frame is computed at the predicted pose and, once tracking has run, again at the tracked
+pose (``separation.recheck``); the second one is the mask the frame keeps (``accept``): it is held
+for the next frame, mapped with and written. A mispredicted pose makes whole surfaces look as if
+they had moved, which is why the first mask only guides tracking. The smooth surfaces of a
+reference frame and of the frames revision walks through are cut once.
 """
 
 from collections import deque
@@ -127,8 +127,7 @@ class SeparationStage:
         """Keep ``mask`` as the frame's mask (held for the next frame, in the revision window at the
         frame's pose ``T_cw`` [4, 4]) and, with ``revise`` (tracking succeeded), carry its confirmed
         part with evidence of its own back over the recent frames (``MotionMask.revisable``, timed
-        as ``revise`` by ``clock``); returns the masks
-        that revision changed, newest first."""
+        as ``revise`` by ``clock``); returns the masks that revision changed, newest first."""
         self._hold.remember(mask)
         self._recent.append(RecentFrame(obs, T_cw, mask.moving))
         self._keep_reference(obs, T_cw, mask)
