@@ -161,7 +161,8 @@ def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_dep
 
 def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_static: Callable[[], RenderOutput],
                 cfg: SeparationConfig, segmenter: Segmenter, held: MotionMask | None = None,
-                clock: Clock | None = None, reference: Reference | None = None) -> MotionMask:
+                clock: Clock | None = None, reference: Reference | None = None,
+                surfaces: Callable[[], Components] | None = None) -> MotionMask:
     """The motion mask of ``obs``.
 
     Args:
@@ -184,6 +185,8 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             ``prompts`` (coarse components, box detector, filtering), ``refiner`` (surfaces,
             evidence, segmenter, union) and ``carry``.
         reference: an earlier frame further back, compared like the previous one (None: none).
+        surfaces: returns the smooth surfaces of ``obs`` (``surfaces.surface_segments``), for a
+            caller that keeps them for later (revision); None: they are cut here.
     """
     stage = (clock or Clock(obs.depth.device, synchronise=False)).stage
     k = obs.intrinsics
@@ -219,7 +222,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
             to_reference = lookup(obs.depth, reference.T_rc, k)
             passed.append(seen_past(to_reference, reference.obs.depth, cfg.geometric_threshold, reach))
             ghosts = gone_surfaces(obs.depth, to_reference, reference.obs, reference.surfaces(), reference.T_rc, cfg)
-        surfaces = surface_segments(obs.depth, k, cfg)
+        surfaces = surface_segments(obs.depth, k, cfg) if surfaces is None else surfaces()
         evidence = motion_evidence(obs.depth, expected, cfg.front_margin, cfg.agree_margin, reach, ghosts, passed,
                                    surfaces)
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)

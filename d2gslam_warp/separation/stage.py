@@ -8,8 +8,8 @@ between ``baseline_frames`` and twice that many frames back (the first frame, be
 mask of a frame is computed at the predicted pose and, once tracking has run, again at the tracked
 pose (``separation.recheck``); the second one is the mask the frame keeps (``accept``): it is held
 for the next frame, mapped with and written. A mispredicted pose makes whole surfaces look as if
-they had moved, which is why the first mask only guides tracking. The smooth surfaces of a
-reference frame and of the frames revision walks through are cut once.
+they had moved, which is why the first mask only guides tracking. The smooth surfaces of a frame
+are cut once, for both its masks, for it as a reference frame and for revision.
 """
 
 from collections import deque
@@ -97,8 +97,9 @@ class SeparationStage:
         return Reference(frame.obs, frame.T_cw @ se3_inverse(T_cw), lambda: self._surfaces_of(frame.obs))
 
     def _surfaces_of(self, frame: Observation) -> Components:
-        """The smooth surfaces of ``frame``, a reference frame or one in the revision window, cut
-        once while it is either (those of the frames that left both are dropped)."""
+        """The smooth surfaces of ``frame`` (the one being separated, a reference frame or one in
+        the revision window), cut once for its masks, the gone-surface test and revision while it
+        is any of these (those of the frames that left them all are dropped)."""
         if frame.index not in self._surfaces:
             kept = {f.obs.index for f in (*self._recent, *self._references)}
             self._surfaces = {i: s for i, s in self._surfaces.items() if i in kept}
@@ -120,7 +121,7 @@ class SeparationStage:
         T_pc = se3_inverse(T_wc_previous) @ se3_inverse(T_cw)
         previous = self._recent[-1].obs
         return motion_mask(obs, previous, T_pc, render_static, self._cfg, self._segmenter, self._hold.held(), clock,
-                           self._reference(obs, T_cw))
+                           self._reference(obs, T_cw), lambda: self._surfaces_of(obs))
 
     def accept(self, obs: Observation, T_cw: Tensor, mask: MotionMask, revise: bool,
                clock: Clock) -> list[RevisedMask]:

@@ -62,11 +62,12 @@ def test_the_reference_frames_survive_a_checkpoint():
     assert detections(cfg, range(7, 12), resumed) == detections(cfg, range(7, 12), stage) == [True] * 5
 
 
-def test_each_reference_frame_is_cut_into_surfaces_once(monkeypatch):
+def test_each_frame_is_cut_into_surfaces_once(monkeypatch):
     """The frames kept as references are 0, 3, 6 and 9 (baseline 3); frames 2..6 are compared with
     frame 0, 7..9 with frame 3, 10 and 11 with frame 6. The detector fires on frames 3..11, each
-    looking for gone surfaces of its reference: the surfaces of frames 0, 3 and 6 are cut once
-    each, in that order, and the detections are those of the stage without the count."""
+    cutting its own surfaces and looking for gone surfaces of its reference: frame 0 is cut when
+    frame 3 first needs it, every frame from 3 on once for its own mask, and frames 3 and 6 are not
+    cut again as references; the detections are those of the stage without the count."""
     cut = []
 
     def counted(depth, intrinsics, cfg):
@@ -77,4 +78,4 @@ def test_each_reference_frame_is_cut_into_surfaces_once(monkeypatch):
     expected = detections(cfg, range(12))
     monkeypatch.setattr(stage_module, "surface_segments", counted)
     assert detections(cfg, range(12)) == expected == [False, False] + [True] * 9
-    assert cut == [0, 3, 6]
+    assert cut == [0, *range(3, 12)]
