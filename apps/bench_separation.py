@@ -16,7 +16,7 @@ tracking at the true poses never fails). Stages, as ``motion_mask`` charges them
 (geometry residual), ``detector_ccl`` (its connected components and area test), ``r_p``
 (static-map render + prediction residual + tau_d), ``prompts`` (coarse components, box detector
 when the segmenter has one, filtering), ``refiner`` (surfaces, gone surfaces of the reference,
-evidence, segmenter, union, dilation), ``carry`` (the held mask carried into the frame), and the
+evidence, segmenter, union), ``carry`` (the held mask carried into the frame), and the
 stage's ``revise``. The first three frames are warm-up (kernel loading) and are not timed.
 
 Prints a table (median and mean ms per stage over the frames where the mask was generated) and

@@ -230,8 +230,10 @@ class SeparationConfig:
     recheck: bool = doc("After tracking a frame whose mask holds anything, compute the mask again at the tracked "
                         "pose; that mask is the one mapped with, carried on and written (tracking uses the one "
                         "at the predicted pose).", True)
-    dilation: int = doc("Grow the final mask by this many pixels (at 640x480; scaled with the image width): a "
-                        "margin for mixed pixels at object outlines, paid for in precision.", 1)
+    dilation: int = doc("Tracking and the static map also leave out the pixels this close to the motion mask "
+                        "(pixels at 640x480; scaled with the image width): a margin for the mixed pixels, in "
+                        "depth and colour, along a mover's outline. The mask itself (written, scored, mapped "
+                        "into the dynamic map) is not grown.", 1)
     segmenter: Literal["geometric", "yolox_selfie", "yolo_world_sam"] = doc(
         "Turns prompts into object masks: 'geometric' (weight-free depth-continuity refiner), 'yolox_selfie' "
         "(YOLOX-nano boxes + MediaPipe selfie person masks, geometric refiner for points and other boxes) or "

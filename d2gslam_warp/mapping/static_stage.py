@@ -74,19 +74,20 @@ class StaticMappingStage:
         it sees new static surface."""
         m = self._cfg
         rendered = self.render(obs, T_cw)
-        valid = (obs.depth > 0) & ~mask.moving
+        excluded = mask.excluded()
+        valid = (obs.depth > 0) & ~excluded
         covered = rendered.alpha.detach() > COVERED_ALPHA
         coverage = float(covered[valid].float().mean()) if bool(valid.any()) else 0.0
         if not is_keyframe(T_cw, self._keyframes[-1].T_cw, coverage, self._frames_since_keyframe + 1, m):
             return False
-        candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin) & ~mask.moving
+        candidates = unobserved_pixels(rendered, obs, m.unobserved_alpha, m.new_surface_margin) & ~excluded
         self._add(obs, T_cw, candidates, m.expand_downsample)
         return True
 
     def add_keyframe(self, obs: Observation, T_cw: Tensor, mask: MotionMask) -> Keyframe:
         """Make the frame the newest keyframe and take out of the window's keyframes and the map
         the surfaces it sees through; returns the keyframe."""
-        keyframe = Keyframe(obs.index, obs, T_cw, ~mask.moving if mask.masked else None)
+        keyframe = Keyframe(obs.index, obs, T_cw, ~mask.excluded() if mask.masked else None)
         self._keyframes.append(keyframe)
         self._forget_vanished()
         return keyframe

@@ -61,6 +61,8 @@ class MotionMask:
             pixel, counted along the carried mask: one more than the carried count where there is
             evidence now, the most seen held pixel's count on a segment kept only by carrying, 0
             elsewhere. Carrying and revision take only pixels seen in ``confirm_frames`` frames.
+        ring: pixels around ``moving`` kept out of tracking and the static map as well
+            (``separation.dilation`` at the frame's size; ``excluded``).
     """
 
     moving: Tensor
@@ -69,6 +71,13 @@ class MotionMask:
     masked: bool
     age: Tensor
     seen: Tensor
+    ring: int = 0
+
+    def excluded(self) -> Tensor:
+        """[H, W] bool the pixels tracking and the static map leave out: ``moving`` grown by
+        ``ring`` pixels, a margin for the mixed pixels (in depth and colour) along a mover's
+        outline, which are not the mover and do not go into the dynamic map."""
+        return dilate(self.moving, self.ring)
 
     def confirmed(self, frames: int) -> Tensor:
         """[H, W] bool masked pixels seen in at least ``frames`` frames."""
@@ -114,7 +123,7 @@ class Carried:
     Attributes:
         stale: [H, W] bool the part of the mask kept only by carrying.
         age: [H, W] uint8 its ages: one more than the youngest live held pixel on its segment,
-            UNMASKED - 1 on the dilation ring (never carried again), UNMASKED elsewhere.
+            UNMASKED elsewhere.
         seen: [H, W] uint8 its counts: the most seen live held pixel's on its segment, 0 elsewhere.
         seen_before: [H, W] uint8 every pixel's held count, looked up through the relative pose.
     """
@@ -126,14 +135,14 @@ class Carried:
 
 
 def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_depth: Tensor, cfg: SeparationConfig,
-               fresh: Tensor, radius: int, surfaces: Components) -> Carried:
+               fresh: Tensor, surfaces: Components) -> Carried:
     """Carry ``held`` into ``obs`` (``carry.py``; ``landing``: where ``obs``'s pixels land in the
     previous frame, ``carry.lookup``; ``previous_depth`` [H, W]: that frame's depth, metres): the
     depth segments, and the ``surfaces`` of ``obs`` (``surfaces.surface_segments``) larger than
     ``carry_area``, at least ``carry_share`` covered by live held pixels (younger than
     ``hold_frames``, seen in ``confirm_frames`` frames, and not behind the previous frame's surface
-    by more than ``front_margin``: the background a mover uncovers is not the mover), dilated by
-    ``radius``, less ``fresh`` [H, W] bool, stay masked. Ages and counts go by depth segment.
+    by more than ``front_margin``: the background a mover uncovers is not the mover), less
+    ``fresh`` [H, W] bool, stay masked. Ages and counts go by depth segment.
     Behind everything the previous frame saw within one pixel, at every image size, not within the
     evidence's reach: a slow mover uncovers a strip a pixel or two wide per frame at 640x480, which
     lies wholly within four pixels of the mover's old edge; counted as live, such strips were
@@ -149,13 +158,11 @@ def carried_on(obs: Observation, held: MotionMask, landing: Lookup, previous_dep
     youngest = youngest.scatter_reduce(0, labels[live], carried_age[live].to(torch.int16), "amin")
     most_seen = torch.zeros((segments.count + 1,), dtype=torch.int16, device=labels.device)
     most_seen = most_seen.scatter_reduce(0, labels[live], seen_before[live].to(torch.int16), "amax")
-    stale = dilate(whole, radius) & ~fresh
+    stale = whole & ~fresh
     age = torch.full_like(carried_age, UNMASKED)
-    age[stale] = UNMASKED - 1
-    kept = whole & ~fresh
-    age[kept] = (youngest[labels[kept]] + 1).to(torch.uint8)
+    age[stale] = (youngest[labels[stale]] + 1).to(torch.uint8)
     seen = torch.zeros_like(seen_before)
-    seen[kept] = most_seen[labels[kept]].to(torch.uint8)
+    seen[stale] = most_seen[labels[stale]].to(torch.uint8)
     return Carried(stale, age, seen, seen_before)
 
 
@@ -228,14 +235,14 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, seeds, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
-        radius = length_at_resolution(cfg.dilation, k.width, k.height)
-        moving = dilate(kept | refined, radius)
+        moving = kept | refined
         age = torch.where(moving, 0, UNMASKED).to(torch.uint8)
         seen = moving.to(torch.uint8)
     if held is not None:
         with stage("carry"):
-            carried = carried_on(obs, held, to_previous, previous.depth, cfg, moving, radius, surfaces)
+            carried = carried_on(obs, held, to_previous, previous.depth, cfg, moving, surfaces)
             seen = torch.where(moving, carried.seen_before.clamp(max=254) + 1, carried.seen)
             moving = moving | carried.stale
             age = torch.minimum(age, carried.age)
-    return MotionMask(moving, fired, int(points.shape[0]), bool(moving.any()), age, seen)
+    return MotionMask(moving, fired, int(points.shape[0]), bool(moving.any()), age, seen,
+                      length_at_resolution(cfg.dilation, k.width, k.height))

@@ -24,11 +24,9 @@ from torch import Tensor
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.resolution import length_at_resolution
 from d2gslam_warp.separation.carry import lookup
 from d2gslam_warp.separation.components import Components
 from d2gslam_warp.separation.evidence import reach_of
-from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.refine import carried_regions
 
 
@@ -77,7 +75,7 @@ def revise_backwards(recent: list[RecentFrame], confirmed: Tensor, surfaces: Cal
         grown = carried_regions(carried, earlier.obs.depth, surfaces(earlier.obs), cfg, k)[1]
         if not bool(grown.any()):
             break
-        added = dilate(grown, length_at_resolution(cfg.dilation, k.width, k.height)) & ~earlier.moving
+        added = grown & ~earlier.moving
         if bool(added.any()):
             earlier.moving = earlier.moving | added
             revised.append((earlier, added))

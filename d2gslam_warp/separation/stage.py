@@ -25,6 +25,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 from d2gslam_warp.separation.components import Components
 from d2gslam_warp.separation.hold import Hold
+from d2gslam_warp.separation.morphology import dilate
 from d2gslam_warp.separation.motion_mask import MotionMask, Reference, motion_mask, no_motion
 from d2gslam_warp.separation.revise import RecentFrame, revise_backwards
 from d2gslam_warp.separation.segmenter import make_segmenter
@@ -39,7 +40,8 @@ class RevisedMask:
     Attributes:
         index: the frame's index.
         mask: [H, W] bool its revised motion mask.
-        added: [H, W] bool the pixels the revision added (they leave the static map).
+        added: [H, W] bool the pixels the revision added, grown by the mask's ring
+            (``MotionMask.excluded``): they leave the static map.
     """
 
     index: int
@@ -137,7 +139,7 @@ class SeparationStage:
         with clock.stage("revise"):
             revised = revise_backwards(list(self._recent), mask.revisable(self._cfg.confirm_frames),
                                        self._surfaces_of, self._cfg)
-        return [RevisedMask(frame.obs.index, frame.moving, added) for frame, added in revised]
+        return [RevisedMask(frame.obs.index, frame.moving, dilate(added, mask.ring)) for frame, added in revised]
 
     def follow(self, motion: Tensor, keyframe_of: dict[int, int]) -> None:
         """Move the recent frames with their keyframes' world-frame motion ``motion`` [K, 4, 4]

@@ -65,8 +65,9 @@ class TrackingStage:
         return Tracked(torch.eye(4, device=device), 0, float("nan"), False)
 
     def track(self, static: StaticMap, obs: Observation, T_cw_predicted: Tensor, mask: MotionMask) -> Tracked:
-        """The first stage from ``T_cw_predicted`` [4, 4] on the pixels outside ``mask``."""
-        result = track(static, obs, T_cw_predicted, self._cfg, ~mask.moving if mask.masked else None)
+        """The first stage from ``T_cw_predicted`` [4, 4] on the pixels outside ``mask``
+        (``MotionMask.excluded``)."""
+        result = track(static, obs, T_cw_predicted, self._cfg, ~mask.excluded() if mask.masked else None)
         failed = self._diverged(result.pixels, result.loss)
         if not failed:
             self._losses.append(result.loss)

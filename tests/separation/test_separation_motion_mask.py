@@ -1,5 +1,6 @@
 """The whole mask generation on exact inputs: true relative poses and a perfect static map."""
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -46,6 +47,27 @@ def test_masks_match_ground_truth_with_a_perfect_map(paired, device):
         scores.append(mask_scores(result.moving.cpu().numpy(), frame.motion_mask_gt))
     assert len(scores) >= 20
     assert np.mean([s["iou"] for s in scores]) > 0.8
+
+
+def test_the_outline_margin_is_left_out_of_tracking_not_added_to_the_mask(paired):
+    """``separation.dilation`` 20 (2 pixels at 64x48) leaves the mask as it is with 0 and gives
+    ``excluded``: the mask grown by a 5 x 5 square (OpenCV's dilation)."""
+    movers, static = paired
+    gt = movers.gt_poses()
+    obs = Observation.from_frame(movers[30], movers.intrinsics, "cpu")
+    previous = Observation.from_frame(movers[28], movers.intrinsics, "cpu")
+    T_pc = torch.tensor(np.linalg.inv(gt[28]) @ gt[30], dtype=torch.float32)
+    depth = torch.from_numpy(static[30].depth)
+    render = RenderOutput(torch.zeros(48, 64, 3), depth, torch.ones_like(depth))
+    masks = {}
+    for dilation in (0, 20):
+        cfg = SeparationConfig(dilation=dilation)
+        masks[dilation] = motion_mask(obs, previous, T_pc, lambda: render, cfg, GeometricSegmenter(cfg))
+    assert masks[0].moving.any() and masks[20].ring == 2
+    assert torch.equal(masks[20].moving, masks[0].moving)
+    assert torch.equal(masks[0].excluded(), masks[0].moving)
+    grown = cv2.dilate(masks[0].moving.numpy().astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert np.array_equal(masks[20].excluded().numpy(), grown)
 
 
 def fresh(dynamic: torch.Tensor) -> MotionMask:
@@ -159,7 +181,7 @@ def carried_behind_the_box(now: torch.Tensor, before: torch.Tensor, k: Intrinsic
     obs = Observation(1, 0.0, torch.zeros(*now.shape, 3), now, k)
     held = before < 2.0
     return carried_on(obs, confirmed_mask(held, cfg), lookup(now, torch.eye(4), k), before, cfg,
-                      torch.zeros_like(held), 0, surface_segments(now, k, cfg))
+                      torch.zeros_like(held), surface_segments(now, k, cfg))
 
 
 def test_the_background_a_mover_uncovers_is_not_carried():
@@ -217,9 +239,9 @@ def test_a_box_standing_on_the_floor_is_carried_by_its_face():
     held = confirmed_mask(box, cfg)
     surfaces = surface_segments(depth, K, cfg)
     no_surfaces = SeparationConfig(carry_area=640.0 * 480.0)
-    carried = carried_on(obs, held, landing, depth, cfg, torch.zeros_like(box), 0, surfaces)
+    carried = carried_on(obs, held, landing, depth, cfg, torch.zeros_like(box), surfaces)
     assert torch.equal(carried.stale, box)
-    assert not carried_on(obs, held, landing, depth, no_surfaces, torch.zeros_like(box), 0, surfaces).stale.any()
+    assert not carried_on(obs, held, landing, depth, no_surfaces, torch.zeros_like(box), surfaces).stale.any()
 
 
 def test_only_pixels_with_evidence_in_their_frame_are_revised_back():
