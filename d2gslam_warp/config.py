@@ -59,7 +59,38 @@ class CameraConfig:
 class TrackingConfig:
     """Camera tracking by rendering the static map (paper Sec. 3.D, first stage), then both maps (second stage)."""
 
-    iterations: int = doc("Largest number of pose optimisation steps per frame.", 100)
+    method: Literal["adam", "gauss_newton"] = doc(
+        "'adam': Adam steps on the paper's loss, a full render per step (tracking/track.py); 'gauss_newton': render "
+        "the static map once at the predicted pose and align the frame to it coarse to fine (photometric residuals "
+        "against the render, point-to-plane ones against the geometry option's depth, a few Levenberg-Marquardt "
+        "iterations per pyramid level; tracking/dense.py): about 100 times less tracking time, and so far about "
+        "twice the ATE on the 64x48 demo (README, Tracking).", "adam")
+    levels: list[int] = field(default_factory=lambda: [4, 3, 3], metadata={
+        "help": "gauss_newton: iterations per pyramid level, coarsest first (each level half the size of the next; "
+                "levels narrower than min_level_width are left out, with their iterations)."})
+    min_level_width: int = doc("gauss_newton: the coarsest pyramid level is at least this many pixels wide.", 32)
+    sigma_color: float = doc("gauss_newton: photometric noise and Huber threshold, intensity in [0, 1].", 0.02)
+    sigma_depth: float = doc("gauss_newton: point-to-plane noise and Huber threshold, metres.", 0.01)
+    geometry: Literal["keyframe", "render"] = doc(
+        "gauss_newton: the point-to-plane residuals are taken against the latest keyframe's own depth (the "
+        "sensor's, at its tracked pose) or against the render's expected depth (biased towards the camera while "
+        "the map is young: at 64x48 after 30 mapping steps, 13 mm at the median).", "keyframe")
+    max_depth_gap: float = doc("gauss_newton: a point of the frame and the surface's point it lands on are compared "
+                               "only when their depths differ by at most this, metres, at the finest pyramid level "
+                               "(twice that at the next coarser, and so on).", 0.1)
+    damping: float = doc("gauss_newton: smallest Levenberg-Marquardt damping (a share of the diagonal).", 1.0e-4)
+    polish_iterations: int = doc("gauss_newton: Adam steps on the paper's loss (lr_translation, lr_rotation; a "
+                                 "render per step) after the alignment (0: none).", 0)
+    recovery: bool = doc("A frame whose tracking failed is tracked again from poses found without the map: "
+                         "frame-to-frame RGB-D odometry against the previous frame (from the constant-velocity "
+                         "motion and from none) and the previous pose; the lowest loss that does not fail is kept.",
+                         True)
+    odometry_levels: list[int] = field(default_factory=lambda: [8, 6, 4], metadata={
+        "help": "Recovery's frame-to-frame odometry: iterations per pyramid level, coarsest first."})
+    reanchor_after: int = doc("After this many failed frames in a row the next failed frame is taken at its "
+                              "odometry pose as tracked (mapped, the loss history restarted), so that a run "
+                              "re-anchors instead of failing every frame after a loss (0: never).", 3)
+    iterations: int = doc("adam: largest number of pose optimisation steps per frame.", 100)
     lr_rotation: float = doc("Adam learning rate of the rotation part of the pose update (radians).", 0.003)
     lr_translation: float = doc("Adam learning rate of the translation part of the pose update (metres).", 0.001)
     converged_step: float = doc("A step improves on the best loss so far when it lowers it by this relative amount.",
@@ -73,9 +104,10 @@ class TrackingConfig:
     lambda_color: float = doc("Weight lambda_c^t of the colour L1 term.", 0.9)
     lambda_depth: float = doc("Weight lambda_d^t of the depth L1 term.", 0.1)
     min_alpha: float = doc("Pixels count only where the rendered alpha exceeds this.", 0.95)
-    joint_iterations: int = doc("Largest number of pose steps of the second stage, against the static and "
+    joint_iterations: int = doc("adam: largest number of pose steps of the second stage, against the static and "
                                 "dynamic maps together, on frames with moving content once the dynamic map is "
-                                "mature (tracking/joint.py); 0 switches the stage off.", 30)
+                                "mature (tracking/joint.py; gauss_newton aligns to the render of both maps with "
+                                "the iterations of levels); 0 switches the stage off.", 30)
     joint_min_frames: int = doc("The dynamic map is mature only after this many frames with moving content "
                                 "(at most dynamic.replay_frames).", 3)
     joint_max_color_error: float = doc("Mature only if both maps predicted the moving pixels of the latest frame "
@@ -445,7 +477,11 @@ def apply_override(tree: dict[str, Any], assignment: str) -> None:
 def validate_optimisation(config: Config) -> None:
     """Ranges of the tracking, mapping, separation and dynamic keys."""
     rules = [
-        ("tracking", ("patience", "iterations"), lambda v: v >= 1, "must be >= 1"),
+        ("tracking", ("patience", "iterations", "min_level_width"), lambda v: v >= 1, "must be >= 1"),
+        ("tracking", ("levels", "odometry_levels"), lambda v: len(v) >= 1 and all(n >= 0 for n in v),
+         "must list one or more iteration counts >= 0"),
+        ("tracking", ("sigma_color", "sigma_depth", "max_depth_gap"), lambda v: v > 0, "must be positive"),
+        ("tracking", ("damping", "reanchor_after", "polish_iterations"), lambda v: v >= 0, "must be >= 0"),
         ("tracking", ("lr_rotation", "lr_translation", "converged_step", "lambda_color", "lambda_depth",
                       "joint_iterations", "joint_max_color_error", "joint_max_depth_error"),
          lambda v: v >= 0, "must be >= 0"),

@@ -60,7 +60,7 @@ class Pipeline:
                 predicted = trajectory.predicted_T_cw()
                 mask = self._mask(obs, predicted, clock)
             with clock.stage("tracking"):
-                tracked = self._tracking.track(self._static.map, obs, predicted, mask)
+                tracked = self._tracking.track(self._static.map, obs, predicted, mask, self._static.keyframes[-1])
             T_cw, ok = tracked.T_cw, not tracked.failed
             with clock.stage("separation"):
                 if self._config.separation.recheck and ok and mask.masked:
@@ -68,7 +68,7 @@ class Pipeline:
             with clock.stage("tracking"):
                 if ok and mask.masked and self._dynamic is not None and self._dynamic.mature(self._config.tracking):
                     joint = self._tracking.refine(self._static.map.gaussians(), self._dynamic.map.gaussians(), obs,
-                                                  T_cw, trajectory.time_of(obs.timestamp))
+                                                  T_cw, trajectory.time_of(obs.timestamp), self._static.keyframes[-1])
                     T_cw = T_cw if joint is None else joint.T_cw
             with clock.stage("separation"):
                 revised = self._separation.accept(obs, T_cw, mask, ok, clock.scoped("separation"))
@@ -88,6 +88,7 @@ class Pipeline:
         ram_mib, gpu_mib = current_memory(self._device)
         stats = FrameStats(keyframe=keyframe, ms=clock.ms, tracking_iterations=tracked.iterations,
                            tracking_loss=tracked.loss, tracking_failed=tracked.failed,
+                           tracking_init=tracked.init, tracking_recovered=tracked.recovered,
                            joint_iterations=None if joint is None else joint.iterations,
                            gaussians=len(self._static.map),
                            dynamic_gaussians=0 if self._dynamic is None else len(self._dynamic.map),

@@ -19,8 +19,10 @@ class FrameStats:
             each part of separation as ``"separation.<part>"`` (``separation/motion_mask.py``).
         tracking_iterations: pose optimisation steps of the first tracking stage.
         tracking_loss: its final loss (nan for frame 0).
-        tracking_failed: tracking diverged (``tracking/stage.py``): the pose is the
-            constant-velocity prediction and the frame is not mapped.
+        tracking_failed: tracking diverged (``tracking/stage.py``): the pose is the odometry
+            pose (or the constant-velocity prediction) and the frame is not mapped.
+        tracking_init: where the pose kept started (``tracking.stage.INITS``).
+        tracking_recovered: the first try failed and a second chance did not (``tracking/stage.py``).
         joint_iterations: steps of the second tracking stage (None: it did not run).
         gaussians: static map size after the frame.
         dynamic_gaussians: dynamic map size after the frame.
@@ -34,6 +36,8 @@ class FrameStats:
     tracking_iterations: int
     tracking_loss: float
     tracking_failed: bool
+    tracking_init: str
+    tracking_recovered: bool
     joint_iterations: int | None
     gaussians: int
     dynamic_gaussians: int

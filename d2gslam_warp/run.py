@@ -218,6 +218,10 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
                "dynamic_gaussians": stats[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "tracking_failure_frames": failures,
+               "tracking_recovered_frames": [i for i, s in enumerate(stats) if s.tracking_recovered],
+               "tracking_init": [s.tracking_init for s in stats],
+               "tracking_iterations_mean": statistics.fmean(s.tracking_iterations for s in stats[1:]) if len(stats) > 1
+               else 0.0,
                "gaussians_max": max(s.gaussians for s in stats), "device": config.run.device,
                "size": [sequence.intrinsics.width, sequence.intrinsics.height],
                "frames_with_motion": state.tally.frames_with_motion,

@@ -14,7 +14,9 @@ when pixels a few centimetres off the map's render stopped counting against moti
 same points, by surfaces too, and only what had evidence in its frame (the synthetic mover run:
 ATE 4.66 -> 4.15 cm, final mask IoU 0.942 -> 0.941; the other two unchanged bit for bit), the
 last change that meant to change results (``git log
-tests/fixtures/pipeline_reference.json`` names the commit).
+tests/fixtures/pipeline_reference.json`` names the commit). It was recorded once more when
+metrics.json gained ``tracking_init``, ``tracking_recovered_frames`` and
+``tracking_iterations_mean``, every other value unchanged bit for bit.
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import torch
 from dynamic_scene import T_CW, K, observe, patch, wall
 
@@ -47,15 +48,17 @@ def reprojection_px(T_cw: torch.Tensor, depth: torch.Tensor) -> float:
     return float(torch.sqrt(du ** 2 + dv ** 2).mean())
 
 
-def test_moving_content_corrects_a_pose_the_static_scene_cannot():
+@pytest.mark.parametrize("method", ["adam", "gauss_newton"])
+def test_moving_content_corrects_a_pose_the_static_scene_cannot(method):
     """Only a strip of the wall is static scene: the first stage leaves the error as large as it
-    was or larger, the second stage, with a dynamic map that predicts the object, removes most of it."""
+    was or larger, the second stage (either method), with a dynamic map that predicts the object,
+    removes most of it."""
     strip = wall()
     strip.keep(strip.means.detach()[:, 0] < -0.9)
     obj, dynamic = moving_object(torch.tensor([0.15, 0.0, 1.3]))
     obs, moving = observe(3, TIME, strip, obj)
     assert moving.float().mean() > 0.5
-    cfg = TrackingConfig()
+    cfg = TrackingConfig(method=method)
     for seed in range(3):
         T_init = perturbed(seed)
         first = track(strip, obs, T_init, cfg, ~moving)
