@@ -104,7 +104,8 @@ def bench(args) -> dict:
         for name, (data, config_file, overrides) in prepared.items():
             config = load_config(CONFIGS / config_file, [f"run.device={args.device}", *overrides, *args.set])
             if args.device.startswith("cuda"):
-                torch.cuda.reset_peak_memory_stats(args.device)
+                torch.cuda.init()
+                torch.cuda.reset_peak_memory_stats(torch.device(args.device))
             metrics = run(config, data, work / "runs" / name)
             rows.append(row(name, metrics))
             runs[name] = metrics

@@ -114,6 +114,17 @@ class GaussNewtonAligner:
             return Alignment(M_init.detach().clone(), 0, float("nan"), float("nan"), total)
         return Alignment(best[0].clone(), pixels, stats[2] / pixels, stats[3] / pixels, total)
 
+    def normal_equations(self, reference: Reference, moving: Moving, surface: Surface, M: Tensor,
+                         B: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The summed ``J^T W J`` [6, 6], ``J^T W r`` [6] and statistics [4] (robust cost, pixels,
+        sums of the absolute intensity and depth errors; ``kernels/odometry.py``) of one level at
+        ``M`` [4, 4] (reference camera -> moving camera), ``B`` [4, 4] taking the moving camera to
+        the surface's."""
+        buffers = self._buffers(reference, M.device)
+        self._evaluate(reference, moving, surface, M.detach().reshape(1, 4, 4).contiguous(),
+                       B.detach().reshape(1, 4, 4).contiguous(), buffers, self.noise.max_depth_gap)
+        return buffers.hessian[0], buffers.gradient[0], buffers.stats[0]
+
     def _buffers(self, ref: Reference, device: torch.device) -> _Buffers:
         pixels = ref.depth.shape[0] * ref.depth.shape[1]
         return _Buffers(max(1, min(MAX_CHUNKS, pixels // PIXELS_PER_CHUNK)), device)

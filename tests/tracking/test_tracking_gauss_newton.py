@@ -38,16 +38,14 @@ def test_photometric_gradient_matches_finite_differences_of_the_cost(static_synt
     point-to-plane cost jumps where a point's nearest pixel changes, so it has no finite
     difference to compare with; the alignment tests below check that term.)"""
     reference, moving, surface, M_true = pair(open_tum_sequence(static_synthetic), 10, 11, device, 1)
-    identity = torch.eye(4, device=device).reshape(1, 4, 4)
     aligner = GaussNewtonAligner(Noise(0.05, 1e6, 0.1, 1e-4, 50))
-    buffers = aligner._buffers(reference[0], torch.device(device))
+    identity = torch.eye(4, device=device)
     xi0 = torch.tensor([0.004, -0.003, 0.005, 0.002, 0.003, -0.002], device=device)
     M0 = se3_exp(xi0) @ torch.tensor(M_true, dtype=torch.float32, device=device)
 
     def evaluate(M):
-        aligner._evaluate(reference[0], moving[0], surface[0], M.reshape(1, 4, 4).contiguous(), identity, buffers,
-                          NOISE.max_depth_gap)
-        return buffers.gradient[0].double().cpu(), float(buffers.stats[0, 0])
+        _, gradient, stats = aligner.normal_equations(reference[0], moving[0], surface[0], M, identity)
+        return gradient.double().cpu(), float(stats[0])
 
     gradient, _ = evaluate(M0)
     step = 2e-5
