@@ -117,3 +117,8 @@ def backproject(depth: Tensor, K: Tensor) -> Tensor:
     y = (v - K[1, 2]) / K[1, 1]
     x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
     return torch.stack([x * depth, y * depth, depth], dim=-1)
+
+
+def back_project(depth: Tensor, intrinsics: Intrinsics) -> Tensor:
+    """[H, W, 3] camera-frame points of every pixel of ``depth`` [H, W] (metres; zero where it is 0)."""
+    return backproject(depth, torch.as_tensor(intrinsics.K, dtype=depth.dtype, device=depth.device))

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from d2gslam_warp.geometry.camera import Intrinsics
-from d2gslam_warp.separation.surfaces import back_project
+from d2gslam_warp.geometry.camera import Intrinsics, back_project
 
 
 @dataclass

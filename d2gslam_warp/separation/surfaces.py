@@ -19,13 +19,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from d2gslam_warp.config import SeparationConfig
-from d2gslam_warp.geometry.camera import Intrinsics, backproject
+from d2gslam_warp.geometry.camera import Intrinsics, back_project
 from d2gslam_warp.separation.components import Components, Surfaces, connected_components
-
-
-def back_project(depth: Tensor, intrinsics: Intrinsics) -> Tensor:
-    """[H, W, 3] camera-frame points of every pixel of ``depth`` [H, W] (metres; zero where it is 0)."""
-    return backproject(depth, torch.as_tensor(intrinsics.K, dtype=depth.dtype, device=depth.device))
 
 
 def one_sided(points: Tensor, near: Tensor, far: Tensor, near_ok: Tensor, far_ok: Tensor) -> tuple[Tensor, Tensor]:

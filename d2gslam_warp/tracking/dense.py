@@ -10,6 +10,7 @@ times the mean intensity error plus ``lambda_d`` times the mean depth error of t
 compared at the final pose; it decides whether the frame failed (``tracking/stage.py``).
 """
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -42,16 +43,23 @@ def aligner(cfg: TrackingConfig) -> GaussNewtonAligner:
 
 class FrameLevels:
     """A frame's pyramid as the reference of its alignments, built once per frame and per set of
-    usable pixels: the frame's pixels stay where they are and what it is compared with (a render,
-    the previous frame) is sampled where they land, as the Adam tracker's loss compares them."""
+    usable pixels, on first use (an Adam-tracked frame needs it only for recovery): the frame's
+    pixels stay where they are and what it is compared with (a render, the previous frame) is
+    sampled where they land, as the Adam tracker's loss compares them."""
 
     def __init__(self, obs: Observation, usable: Tensor | None, cfg: TrackingConfig):
         """``usable`` [H, W] bool: the frame's pixels that may take part (None: all)."""
         w, h = obs.intrinsics.width, obs.intrinsics.height
         self.sizes = level_sizes(w, h, max(len(cfg.levels), len(cfg.odometry_levels)), cfg.min_level_width)
         self.obs = obs
+        self._usable = usable
+
+    @functools.cached_property
+    def levels(self) -> list[Reference]:
+        """The reference pyramid, finest first."""
+        obs, usable = self.obs, self._usable
         depth = obs.depth if usable is None else torch.where(usable, obs.depth, torch.zeros_like(obs.depth))
-        self.levels: list[Reference] = reference_pyramid(obs.rgb, depth, obs.intrinsics, self.sizes)
+        return reference_pyramid(obs.rgb, depth, obs.intrinsics, self.sizes)
 
 
 def loss_of(alignment: Alignment, cfg: TrackingConfig) -> float:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.geometry.camera import Intrinsics, back_project
 
 DEPTH_SPREAD = 0.05
 """A coarse depth is left out where its four depths spread by more than this share of their mean."""
@@ -109,15 +109,6 @@ def halve_usable(usable: Tensor, w: int, h: int) -> Tensor:
     return _blocks(usable, w, h).all(dim=-1)
 
 
-def backproject(depth: Tensor, intrinsics: Intrinsics) -> Tensor:
-    """[h, w, 3] camera-frame points of ``depth`` [h, w] metres (zero where the depth is 0)."""
-    h, w = depth.shape
-    v, u = torch.meshgrid(torch.arange(h, device=depth.device, dtype=torch.float32),
-                          torch.arange(w, device=depth.device, dtype=torch.float32), indexing="ij")
-    return torch.stack([(u - intrinsics.cx) / intrinsics.fx * depth, (v - intrinsics.cy) / intrinsics.fy * depth,
-                        depth], dim=-1)
-
-
 def normals_of(points: Tensor) -> Tensor:
     """[h, w, 3] unit normals from central differences of ``points`` [h, w, 3], facing the camera;
     zero on the border, without depth, or across a depth edge (``NORMAL_SPREAD``)."""
@@ -161,7 +152,7 @@ def surface_pyramid(depth: Tensor, usable: Tensor | None, intrinsics: Intrinsics
         if i:
             depth = halve_depth(depth, w, h)
         camera = intrinsics.resized(w, h)
-        points = backproject(depth, camera)
+        points = back_project(depth, camera)
         levels.append(Surface(points.contiguous(), normals_of(points).contiguous(), camera))
     return levels
 
