@@ -86,7 +86,9 @@ def row(name: str, metrics: dict) -> dict:
             "gpu_peak_mib": metrics["memory"]["gpu_peak_mib"], "ram_peak_mib": metrics["memory"]["ram_peak_mib"],
             "gaussians": metrics["gaussians"], "dynamic_gaussians": metrics["dynamic_gaussians"],
             "keyframes": metrics["keyframes"], "ate_cm": 100.0 * metrics["ate_rmse_m"] if "ate_rmse_m" in metrics
-            else None, "psnr_db": metrics.get("render_psnr_db"), "mask_iou": metrics.get("mask_iou")}
+            else None, "psnr_db": metrics.get("render_psnr_db"),
+            "moving_psnr_db": metrics.get("render_dynamic_psnr_db"),
+            "mask_iou": metrics.get("mask_iou"), "tracking_iterations": metrics.get("tracking_iterations_mean")}
 
 
 def bench(args) -> dict:
@@ -127,14 +129,15 @@ def print_table(result: dict) -> None:
     w, h = result["size"]
     print(f"whole pipeline, {w}x{h}, {result['gpu']} ({result['device']}); ms per frame, means over frames 2..N"
           + (f"; overrides: {' '.join(result['overrides'])}" if result["overrides"] else ""))
-    head = ["sequence", "frames", *STAGES, "total", "fps", "GPU MiB", "Gaussians", "dynamic G", "ATE cm", "PSNR dB",
-            "mask IoU"]
+    head = ["sequence", "frames", *STAGES, "total", "fps", "GPU MiB", "Gaussians", "dynamic G", "track it", "ATE cm",
+            "PSNR dB", "moving PSNR", "mask IoU"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for r in result["rows"]:
         cells = [r["sequence"], str(r["frames"]), *(cell(r["ms"][s]) for s in STAGES), cell(r["total_ms"]),
                  cell(r["fps"], 2), cell(r["gpu_peak_mib"], 0), str(r["gaussians"]), str(r["dynamic_gaussians"]),
-                 cell(r["ate_cm"], 2), cell(r["psnr_db"], 2), cell(r["mask_iou"], 3)]
+                 cell(r["tracking_iterations"]), cell(r["ate_cm"], 2), cell(r["psnr_db"], 2),
+                 cell(r["moving_psnr_db"], 2), cell(r["mask_iou"], 3)]
         print("| " + " | ".join(cells) + " |")
     t = result["targets"]
     print(f"targets at 640x480 on an H100: total <= {t['total_ms']:.0f} ms, separation <= {t['separation_ms']:.0f} ms")

@@ -60,17 +60,21 @@ class TrackingConfig:
     """Camera tracking by rendering the static map (paper Sec. 3.D, first stage), then both maps (second stage)."""
 
     method: Literal["adam", "gauss_newton"] = doc(
-        "'adam': Adam steps on the paper's loss, a full render per step (tracking/track.py); 'gauss_newton': render "
-        "the static map once at the predicted pose and align the frame to it coarse to fine (photometric residuals "
-        "against the render, point-to-plane ones against the geometry option's depth, a few Levenberg-Marquardt "
-        "iterations per pyramid level; tracking/dense.py): about 100 times less tracking time, and so far about "
-        "twice the ATE on the 64x48 demo (README, Tracking).", "adam")
+        "'gauss_newton': align the frame coarse to fine to the latest keyframe's RGB-D image or to one render "
+        "of the static map (photometric option), a few Levenberg-Marquardt iterations per pyramid level "
+        "(tracking/dense.py); 'adam': Adam steps on the paper's loss, a full render per step (tracking/track.py), "
+        "about 100 times the tracking time (README, Tracking).", "gauss_newton")
     levels: list[int] = field(default_factory=lambda: [4, 3, 3], metadata={
         "help": "gauss_newton: iterations per pyramid level, coarsest first (each level half the size of the next; "
                 "levels narrower than min_level_width are left out, with their iterations)."})
     min_level_width: int = doc("gauss_newton: the coarsest pyramid level is at least this many pixels wide.", 32)
     sigma_color: float = doc("gauss_newton: photometric noise and Huber threshold, intensity in [0, 1].", 0.02)
     sigma_depth: float = doc("gauss_newton: point-to-plane noise and Huber threshold, metres.", 0.01)
+    photometric: Literal["keyframe", "render"] = doc(
+        "gauss_newton: the photometric residuals compare the frame with the latest keyframe's own colour at its "
+        "tracked pose (with geometry keyframe the map is not rendered for tracking: the frame is aligned to that "
+        "keyframe's RGB-D image) or with a render of the static map at the predicted pose (on the 64x48 demo that "
+        "shrank the trajectory by 3.5 %: ATE 0.98 cm against 0.14 cm; README, Tracking).", "keyframe")
     geometry: Literal["keyframe", "render"] = doc(
         "gauss_newton: the point-to-plane residuals are taken against the latest keyframe's own depth (the "
         "sensor's, at its tracked pose) or against the render's expected depth (biased towards the camera while "
@@ -81,6 +85,11 @@ class TrackingConfig:
     damping: float = doc("gauss_newton: smallest Levenberg-Marquardt damping (a share of the diagonal).", 1.0e-4)
     polish_iterations: int = doc("gauss_newton: Adam steps on the paper's loss (lr_translation, lr_rotation; a "
                                  "render per step) after the alignment (0: none).", 0)
+    prealign: bool = doc("gauss_newton: before motion separation the frame, all its pixels, is aligned to the "
+                         "latest keyframe from the constant-velocity prediction (again from the previous pose when "
+                         "the loss is above twice the recent median, the lower kept); separation and the first "
+                         "stage start there, and a frame without a motion mask keeps it (with fast motion the "
+                         "prediction alone made the static scene look like moving content).", True)
     recovery: bool = doc("A frame whose tracking failed is tracked again from poses found without the map: "
                          "frame-to-frame RGB-D odometry against the previous frame (from the constant-velocity "
                          "motion and from none) and the previous pose; the lowest loss that does not fail is kept.",
@@ -303,6 +312,12 @@ class DynamicConfig:
                                "full step size on vanishing gradients).", 0.01)
     initial_opacity: float = doc("Peak opacity of a new 4D Gaussian.", 0.5)
     max_gaussians: int = doc("Largest number of dynamic Gaussians: a frame adds at most the room left.", 300000)
+    new_downsample: int = doc("New 4D Gaussians at a random one in this many of the masked pixels the map does "
+                              "not explain, each as wide as the kept pixels' spacing (1: every such pixel, as in "
+                              "the paper).", 1)
+    crop_margin: int = doc("The retrospective optimisation renders each frame over the bounding box of its "
+                           "moving pixels grown by this many pixels (at least 16 x 16), not the whole image "
+                           "(-1: the whole image).", -1)
     replay_frames: int = doc("Dynamic replay buffer: past frames with moving content revisited by the "
                              "retrospective optimisation.", 8)
     iterations: int = doc("Retrospective optimisation steps of the dynamic Gaussians per frame with moving "
@@ -514,7 +529,8 @@ def validate_optimisation(config: Config) -> None:
         ("dynamic", ("knn_radius", "time_sigma", "max_time_sigma"), lambda v: v > 0, "must be positive"),
         ("dynamic", ("active_weight",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("dynamic", ("knn_k", "spatial_neighbours"), lambda v: 1 <= v <= 32, "must be in [1, 32]"),
-        ("dynamic", ("max_gaussians", "replay_frames"), lambda v: v >= 1, "must be >= 1"),
+        ("dynamic", ("max_gaussians", "replay_frames", "new_downsample"), lambda v: v >= 1, "must be >= 1"),
+        ("dynamic", ("crop_margin",), lambda v: v >= -1, "must be >= 0, or -1 (the whole image)"),
         ("dynamic", ("iterations", "lambda_color", "lambda_depth", "lambda_spatial", "lambda_motion", "lr_means",
                      "lr_time", "lr_scales", "lr_rotation", "lr_opacity", "lr_color", "prune_opacity"),
          lambda v: v >= 0, "must be >= 0"),
@@ -558,6 +574,9 @@ def validate(config: Config) -> Config:
         if pinhole[key] is not None and not pinhole[key] > 0:
             raise InputError(f"camera.{key}: must be positive, got {pinhole[key]}")
     validate_optimisation(config)
+    if config.tracking.photometric == "keyframe" and config.tracking.geometry != "keyframe":
+        raise InputError("tracking.photometric: keyframe needs tracking.geometry keyframe, got geometry "
+                         f"{config.tracking.geometry!r}")
     device = config.run.device
     if not (device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())):
         raise InputError(f"run.device: must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")

@@ -1,9 +1,9 @@
 """The per-frame sequence of the stages; each stage owns its state (see the README's "Architecture").
 
-separation (mask at the predicted pose) -> tracking (first stage) -> separation (mask at the
-tracked pose) -> tracking (joint stage, once the dynamic map is mature) -> separation (accept the
-mask, revise the recent ones) -> static mapping (keyframe?) -> bundle adjustment -> static mapping
-(optimise) -> dynamic mapping. Frame 0 fixes the world frame and seeds the static map.
+tracking (prealignment) -> separation (mask at that pose) -> tracking (first stage) ->
+separation (mask at the tracked pose) -> tracking (joint stage, once the dynamic map is mature) ->
+separation (accept the mask, revise the recent ones) -> static mapping (keyframe?) -> bundle
+adjustment -> static mapping (optimise) -> dynamic mapping. Frame 0 fixes the world frame and seeds the static map.
 """
 
 import torch
@@ -56,11 +56,12 @@ class Pipeline:
                 self._static.seed(obs, tracked.T_cw)
             keyframe, T_cw = True, tracked.T_cw
         else:
-            with clock.stage("separation"):
-                predicted = trajectory.predicted_T_cw()
-                mask = self._mask(obs, predicted, clock)
             with clock.stage("tracking"):
-                tracked = self._tracking.track(self._static.map, obs, predicted, mask, self._static.keyframes[-1])
+                start = self._tracking.prealign(obs, self._static.keyframes[-1])
+            with clock.stage("separation"):
+                mask = self._mask(obs, start.T_cw, clock)
+            with clock.stage("tracking"):
+                tracked = self._tracking.track(self._static.map, obs, start, mask, self._static.keyframes[-1])
             T_cw, ok = tracked.T_cw, not tracked.failed
             with clock.stage("separation"):
                 if self._config.separation.recheck and ok and mask.masked:

@@ -16,7 +16,9 @@ ATE 4.66 -> 4.15 cm, final mask IoU 0.942 -> 0.941; the other two unchanged bit 
 last change that meant to change results (``git log
 tests/fixtures/pipeline_reference.json`` names the commit). It was recorded once more when
 metrics.json gained ``tracking_init``, ``tracking_recovered_frames`` and
-``tracking_iterations_mean``, every other value unchanged bit for bit.
+``tracking_iterations_mean``, every other value unchanged bit for bit, and again when the
+Gauss-Newton tracker (aligned to the latest keyframe, with the prealignment before separation)
+became the default, which changed every run's trajectory and with it its masks and maps.
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

@@ -62,6 +62,11 @@ class Intrinsics:
         return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
                        cy=(self.cy + 0.5) * sy - 0.5, width=width, height=height)
 
+    def cropped(self, x0: int, y0: int, width: int, height: int) -> "Intrinsics":
+        """Intrinsics of the ``width`` x ``height`` window of the image whose top-left pixel is
+        (``x0``, ``y0``) (column, row): the same rays, the principal point moved by the offset."""
+        return replace(self, cx=self.cx - x0, cy=self.cy - y0, width=width, height=height)
+
 
 def project(points_c: Tensor, K: Tensor) -> tuple[Tensor, Tensor]:
     """Pinhole projection ``(u, v, 1) ~ K p``.

@@ -7,8 +7,9 @@ keyframe mapped as static and that has started to move. Those become 4D Gaussian
 frame's time (:meth:`DynamicMap.add_from_static`: the render at that time is unchanged). Masked
 pixels that the map, with the dynamic Gaussians sliced at the frame's time, then still does not
 explain (rendered alpha below ``mapping.unobserved_alpha``, or the observed surface nearer than the
-rendered one by ``mapping.new_surface_margin``) are new content: each gets a still, isotropic 4D
-Gaussian one pixel wide (downsample 1, as in the paper), within ``dynamic.max_gaussians``.
+rendered one by ``mapping.new_surface_margin``) are new content: a random one in
+``dynamic.new_downsample`` of them gets a still, isotropic 4D Gaussian as wide as the kept pixels'
+spacing (with 1, every pixel, one pixel wide, as in the paper), within ``dynamic.max_gaussians``.
 """
 
 from dataclasses import dataclass
@@ -70,6 +71,9 @@ def expand_dynamic(static: StaticMap, dynamic: DynamicMap, obs: Observation, T_c
         rendered = render(obs.camera(T_cw), static.gaussians(), dynamic.gaussians(), time)
     new = unobserved_pixels(rendered, obs, mapping.unobserved_alpha, mapping.new_surface_margin)[v, u]
     v, u, points, footprints = v[new], u[new], points[new], footprints[new]
+    if cfg.new_downsample > 1:
+        kept = (torch.rand(len(v), generator=generator) < 1.0 / cfg.new_downsample).to(v.device)
+        v, u, points, footprints = v[kept], u[kept], points[kept], cfg.new_downsample ** 0.5 * footprints[kept]
     room = max(0, cfg.max_gaussians - len(dynamic))
     if len(v) > room:
         keep = torch.randperm(len(v), generator=generator)[:room].to(v.device)

@@ -18,6 +18,10 @@ static and dynamic Gaussians together at that frame's pose and time, and minimis
   colour on its moving pixels (L1). For the current frame the next frame is not known yet, so
   the term applies to replayed frames only.
 
+With ``dynamic.crop_margin`` at 0 or more, each frame is rendered and compared over the bounding
+box of its moving pixels grown by that margin, not the whole image (``frame_view``; the static map
+is fixed, so outside the box only dynamic Gaussians that stray there go unseen).
+
 Two bounds keep the Gaussians to the times the buffer constrains. The 4D Gaussians whose temporal
 weight is below ``dynamic.active_weight`` at every buffer frame's time are held fixed (their
 gradients are zeroed; Adam, which normalises gradient magnitudes, would otherwise move a nearly
@@ -39,7 +43,7 @@ from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
 from d2gslam_warp.losses import color_loss, depth_l1
 from d2gslam_warp.mapping.optimise import adam, replayed, step_if_finite
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.render import StaticGaussians, detached, render, slice_dynamic
+from d2gslam_warp.render import Camera, StaticGaussians, detached, render, slice_dynamic
 
 
 @dataclass
@@ -60,6 +64,54 @@ class DynamicFrame:
         return cls(Observation.from_state(state["obs"]), state["T_cw"], state["moving"], state["time"])
 
 
+MIN_CROP = 16
+"""A cropped view is at least this many pixels on a side (the SSIM window is 11)."""
+
+
+@dataclass
+class FrameView:
+    """A buffer frame as the optimisation renders it: over the whole image or a window of it.
+
+    Attributes:
+        camera: the renderer's camera of the window.
+        rgb: [h, w, 3] float32 the frame's colour in the window, [0, 1].
+        depth: [h, w] float32 its depth, metres (0: invalid).
+        moving: [h, w] bool its motion mask.
+        time: the frame's time, seconds since the first frame.
+    """
+
+    camera: Camera
+    rgb: Tensor
+    depth: Tensor
+    moving: Tensor
+    time: float
+
+
+def _grown(lo: int, hi: int, margin: int, size: int) -> tuple[int, int]:
+    """The range [lo, hi) grown by ``margin`` on each side within [0, size), at least ``MIN_CROP`` long."""
+    lo, hi = max(0, lo - margin), min(size, hi + margin)
+    if hi - lo < MIN_CROP:
+        length = min(MIN_CROP, size)
+        lo = max(0, min((lo + hi) // 2 - length // 2, size - length))
+        hi = lo + length
+    return lo, hi
+
+
+def frame_view(frame: DynamicFrame, margin: int) -> FrameView:
+    """``frame`` over the bounding box of its moving pixels grown by ``margin`` pixels
+    (``dynamic.crop_margin``; one readback); the whole image when ``margin`` is -1 or nothing moves."""
+    obs = frame.obs
+    k = obs.intrinsics
+    if margin >= 0 and bool(frame.moving.any()):
+        rows, cols = torch.nonzero(frame.moving, as_tuple=True)
+        top, bottom, left, right = torch.stack([rows.min(), rows.max(), cols.min(), cols.max()]).tolist()
+        (y0, y1), (x0, x1) = _grown(top, bottom + 1, margin, k.height), _grown(left, right + 1, margin, k.width)
+        camera = Camera(frame.T_cw, k.cropped(x0, y0, x1 - x0, y1 - y0))
+        return FrameView(camera, obs.rgb[y0:y1, x0:x1], obs.depth[y0:y1, x0:x1], frame.moving[y0:y1, x0:x1],
+                         frame.time)
+    return FrameView(obs.camera(frame.T_cw), obs.rgb, obs.depth, frame.moving, frame.time)
+
+
 @dataclass
 class LossTerms:
     """The weighted terms of one step's loss (scalars, differentiable)."""
@@ -73,13 +125,13 @@ class LossTerms:
         return self.color + self.depth + self.spatial + self.motion
 
 
-def hybrid_terms(static: StaticGaussians, dynamic: DynamicMap, frame: DynamicFrame, cfg: DynamicConfig,
+def hybrid_terms(static: StaticGaussians, dynamic: DynamicMap, view: FrameView, cfg: DynamicConfig,
                  ssim_weight: float) -> tuple[Tensor, Tensor]:
     """Weighted ``L_c`` and ``L_d`` of the render of ``static`` (held fixed: detached) and the
-    dynamic Gaussians at ``frame``'s pose and time."""
-    out = render(frame.obs.camera(frame.T_cw), static, dynamic.gaussians(), frame.time)
-    l_color = color_loss(out.color, frame.obs.rgb, ssim_weight)
-    l_depth = depth_l1(out.expected_depth(), frame.obs.depth)
+    dynamic Gaussians over ``view`` at its frame's time."""
+    out = render(view.camera, static, dynamic.gaussians(), view.time)
+    l_color = color_loss(out.color, view.rgb, ssim_weight)
+    l_depth = depth_l1(out.expected_depth(), view.depth)
     return cfg.lambda_color * l_color, cfg.lambda_depth * l_depth
 
 
@@ -96,13 +148,13 @@ def spatial_term(dynamic: DynamicMap, neighbours: Neighbours) -> Tensor:
     return (v[has] - mean).norm(dim=1).mean()
 
 
-def motion_term(dynamic: DynamicMap, nxt: DynamicFrame) -> Tensor:
-    """Unweighted ``L_mc``: L1 between the dynamic Gaussians alone, sliced at ``nxt``'s time and
-    rendered at its pose, and ``nxt``'s colour on its moving pixels."""
-    out = render(nxt.obs.camera(nxt.T_cw), None, dynamic.gaussians(), nxt.time)
+def motion_term(dynamic: DynamicMap, nxt: FrameView) -> Tensor:
+    """Unweighted ``L_mc``: L1 between the dynamic Gaussians alone, sliced at the time of ``nxt``
+    (the next frame's view) and rendered over it, and its colour on its moving pixels."""
+    out = render(nxt.camera, None, dynamic.gaussians(), nxt.time)
     moving = nxt.moving.unsqueeze(-1)
     count = nxt.moving.sum().clamp(min=1) * 3
-    return torch.where(moving, (out.color - nxt.obs.rgb).abs(), torch.zeros_like(out.color)).sum() / count
+    return torch.where(moving, (out.color - nxt.rgb).abs(), torch.zeros_like(out.color)).sum() / count
 
 
 def velocity_neighbours(dynamic: DynamicMap, time: float, cfg: DynamicConfig) -> Neighbours:
@@ -145,15 +197,16 @@ def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[Dynami
     frames = buffer if cfg.retrospective else buffer[-1:]
     handles = hold_fixed(dynamic.parameters(), active_in_buffer(dynamic, frames, cfg.active_weight))
     max_log_time_scale = math.log(cfg.max_time_sigma)
+    views = [frame_view(frame, cfg.crop_margin) for frame in buffer]
     last = None
     try:
         for step in range(cfg.iterations):
             i = replayed(step, past, generator)
             i = len(buffer) - 1 if i is None else i
-            color, depth = hybrid_terms(fixed, dynamic, buffer[i], cfg, ssim_weight)
+            color, depth = hybrid_terms(fixed, dynamic, views[i], cfg, ssim_weight)
             zero = color * 0.0
             spatial = cfg.lambda_spatial * spatial_term(dynamic, neighbours) if neighbours is not None else zero
-            motion = cfg.lambda_motion * motion_term(dynamic, buffer[i + 1]) \
+            motion = cfg.lambda_motion * motion_term(dynamic, views[i + 1]) \
                 if cfg.lambda_motion > 0 and i + 1 < len(buffer) else zero
             terms = LossTerms(color, depth, spatial, motion)
             if step_if_finite(optimiser, terms.total(), dynamic.colors):

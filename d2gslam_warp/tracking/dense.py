@@ -1,14 +1,17 @@
-"""Gauss-Newton tracking: align a frame to a render of the map, or to the previous frame.
+"""Gauss-Newton tracking: align a frame to the latest keyframe's RGB-D image, to a render of the
+map, or to the previous frame.
 
-The map is rendered once at the pose the alignment starts from (colour, expected depth, alpha),
-and the frame is aligned to its pixels with alpha above ``tracking.min_alpha`` coarse to fine
-(``tracking/gauss_newton.py``). The frame is the reference: its pixels stay on their grid and the
-render, smooth where the frame's own pixels may be aliased, is sampled where they land. The
-point-to-plane residuals are taken against a depth image (``SurfaceView``): the latest keyframe's
-own depth (``tracking.geometry`` keyframe) or the render's. The loss reported is ``lambda_c``
-times the mean intensity error plus ``lambda_d`` times the mean depth error of the pixels
-compared at the final pose; it decides whether the frame failed (``tracking/stage.py``).
-"""
+With ``tracking.photometric`` keyframe, the frame is aligned to the latest keyframe's own colour
+and depth at its tracked pose (``align_to_frame``; recovery's odometry does the same against the
+previous frame). With render, the map is rendered once at the pose the alignment starts from
+(colour, expected depth, alpha), and the frame is aligned to its pixels with alpha above
+``tracking.min_alpha``. Either way the alignment runs coarse to fine (``tracking/gauss_newton.py``)
+with the frame as the reference: its pixels stay on their grid and the other image is sampled
+where they land. The point-to-plane residuals are taken against a depth image (``SurfaceView``):
+the latest keyframe's own depth (``tracking.geometry`` keyframe) or the render's. The loss
+reported is ``lambda_c`` times the mean intensity error plus ``lambda_d`` times the mean depth
+error of the pixels compared at the final pose; it decides whether the frame failed
+(``tracking/stage.py``)."""
 
 import functools
 from dataclasses import dataclass
@@ -17,7 +20,7 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.config import TrackingConfig
-from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.geometry.se3 import se3_inverse, se3_orthonormalize
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import RenderOutput
 from d2gslam_warp.tracking.gauss_newton import Alignment, GaussNewtonAligner, Noise
@@ -104,7 +107,7 @@ def _result(frame: FrameLevels, moving: list[Moving], T_cw_moving: Tensor, surfa
     M_init = T_cw_moving @ se3_inverse(T_cw_init)
     B = surface.T_cw @ se3_inverse(T_cw_moving)
     alignment = aligner(cfg).align(frame.levels, moving, surface.levels, B, M_init, iterations)
-    T_cw = se3_inverse(alignment.M) @ T_cw_moving if alignment.pixels else T_cw_init
+    T_cw = se3_orthonormalize(se3_inverse(alignment.M) @ T_cw_moving) if alignment.pixels else T_cw_init
     return TrackingResult(T_cw.detach(), alignment.iterations, loss_of(alignment, cfg), alignment.pixels)
 
 
@@ -121,12 +124,13 @@ def align_to_render(frame: FrameLevels, out: RenderOutput, T_cw_render: Tensor, 
         return _result(frame, moving, T_cw_render, surface, T_cw_init, cfg, iterations)
 
 
-def odometry(frame: FrameLevels, previous: Observation, previous_usable: Tensor | None, T_cw_previous: Tensor,
-             T_cw_init: Tensor, cfg: TrackingConfig) -> TrackingResult:
-    """Frame-to-frame RGB-D odometry: align ``frame`` to the ``previous`` frame, whose pose is
-    ``T_cw_previous`` [4, 4] and whose pixels in ``previous_usable`` [H, W] bool (None: all) take
-    part, from ``T_cw_init`` [4, 4]; returns the frame's world-to-camera pose so found."""
+def align_to_frame(frame: FrameLevels, other: Observation, other_usable: Tensor | None, T_cw_other: Tensor,
+                   T_cw_init: Tensor, cfg: TrackingConfig, iterations: list[int]) -> TrackingResult:
+    """Align ``frame`` to another frame's RGB-D image (the latest keyframe, or the previous frame
+    for odometry), seen from ``T_cw_other`` [4, 4], its pixels in ``other_usable`` [H, W] bool
+    (None: all) taking part, from ``T_cw_init`` [4, 4]; returns the frame's world-to-camera pose so
+    found. ``iterations`` per pyramid level, coarsest first."""
     with torch.no_grad():
-        moving = moving_pyramid(previous.rgb, previous_usable, previous.intrinsics, frame.sizes)
-        surface = SurfaceView.of(previous.depth, previous_usable, T_cw_previous, frame)
-        return _result(frame, moving, T_cw_previous, surface, T_cw_init, cfg, cfg.odometry_levels)
+        moving = moving_pyramid(other.rgb, other_usable, other.intrinsics, frame.sizes)
+        surface = SurfaceView.of(other.depth, other_usable, T_cw_other, frame)
+        return _result(frame, moving, T_cw_other, surface, T_cw_init, cfg, iterations)

@@ -84,7 +84,20 @@ class GaussNewtonAligner:
         """Align ``reference`` to ``moving`` and ``surface`` (levels finest first, the same sizes)
         from ``M_init`` [4, 4] (reference camera -> moving camera); ``B`` [4, 4] takes the moving
         camera to the surface's. ``iterations`` per level, coarsest first (a level the pyramids
-        lack is skipped: ``iterations[-len(reference):]`` are used)."""
+        lack is skipped: ``iterations[-len(reference):]`` are used). The one readback is here, after
+        :meth:`iterate`."""
+        best, best_stats, total = self.iterate(reference, moving, surface, B, M_init, iterations)
+        stats = best_stats[0].tolist()
+        pixels = int(stats[1])
+        if pixels == 0:
+            return Alignment(M_init.detach().clone(), 0, float("nan"), float("nan"), total)
+        return Alignment(best[0].clone(), pixels, stats[2] / pixels, stats[3] / pixels, total)
+
+    def iterate(self, reference: list[Reference], moving: list[Moving], surface: list[Surface], B: Tensor,
+                M_init: Tensor, iterations: list[int]) -> tuple[Tensor, Tensor, int]:
+        """The iterations of :meth:`align` (same arguments), on the device with nothing read back:
+        the best pose [1, 4, 4] of the finest level, its statistics [1, 4] (``kernels/odometry.py``)
+        and the number of iterations."""
         device = M_init.device
         f = dict(dtype=torch.float32, device=device)
         M = M_init.detach().reshape(1, 4, 4).contiguous().clone()
@@ -108,11 +121,7 @@ class GaussNewtonAligner:
                        best_stats=best_stats, damping=damping)
             M.copy_(best)
             total += n
-        stats = best_stats[0].tolist()
-        pixels = int(stats[1])
-        if pixels == 0:
-            return Alignment(M_init.detach().clone(), 0, float("nan"), float("nan"), total)
-        return Alignment(best[0].clone(), pixels, stats[2] / pixels, stats[3] / pixels, total)
+        return best, best_stats, total
 
     def normal_equations(self, reference: Reference, moving: Moving, surface: Surface, M: Tensor,
                          B: Tensor) -> tuple[Tensor, Tensor, Tensor]:

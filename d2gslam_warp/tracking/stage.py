@@ -1,14 +1,22 @@
 """The tracking stage: each frame's pose, in two stages, and the trajectory so far.
 
-The first stage refines the constant-velocity prediction against the static map on the frame's
-static pixels: by Gauss-Newton alignment to one render (``tracking.method`` gauss_newton,
-``dense.py``) or by Adam steps on renders (adam, ``track.py``). It fails when it compared no pixel,
+Where a frame starts (``prealign``): the constant-velocity prediction, or with
+``tracking.prealign`` (gauss_newton) the alignment of all the frame's pixels to the latest
+keyframe from it, tried again from the previous pose when its loss is above ``DOUBTFUL_RATIO``
+times the recent median (the lower loss kept). Motion separation computes the frame's mask at
+that pose, so that a fast camera motion is not taken for moving content.
+
+The first stage refines that start on the frame's static pixels (a frame without a motion mask
+keeps the prealignment, which used the same pixels): by
+Gauss-Newton alignment (``tracking.method`` gauss_newton, ``dense.py``) to the latest keyframe's
+RGB-D image (``tracking.photometric`` keyframe) or to one render of the static map (render), or by
+Adam steps on renders of the static map (adam, ``track.py``). It fails when it compared no pixel,
 its loss is not finite, or the loss is above ``tracking.max_loss_ratio`` times the median of the
 last ``LOSS_HISTORY`` frames that tracked (at least 3 known).
 
 A failed frame gets a second chance (``tracking.recovery``): frame-to-frame RGB-D odometry
-against the last frame that tracked, started from the constant-velocity motion and from no
-motion, gives poses found without the map (an odometry whose own loss fails the same test is not
+against the last frame that tracked, started from the frame's start (above) and from no motion,
+gives poses found without the map (an odometry whose own loss fails the same test is not
 used); the first stage runs again from each of them and from that frame's pose, and the lowest
 loss that does not fail is kept (the frame has *recovered*). A frame that still fails keeps the
 best odometry pose (the prediction when there is none) and is not mapped; after
@@ -25,7 +33,7 @@ once the dynamic map is mature (the pipeline asks the dynamic stage). The stage 
 import math
 import statistics
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -38,7 +46,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 from d2gslam_warp.render.types import DynamicGaussians, StaticGaussians, detached
 from d2gslam_warp.separation.motion_mask import MotionMask
-from d2gslam_warp.tracking.dense import FrameLevels, SurfaceView, align_to_render, keyframe_surface, odometry
+from d2gslam_warp.tracking.dense import FrameLevels, SurfaceView, align_to_frame, align_to_render, keyframe_surface
 from d2gslam_warp.tracking.joint import refine_with_dynamic
 from d2gslam_warp.tracking.track import TrackingResult, refine_pose, track
 from d2gslam_warp.tracking.trajectory import Trajectory
@@ -49,6 +57,28 @@ INITS = ("first_frame", "constant_velocity", "odometry_velocity", "odometry", "p
 """How a frame's pose was started (``Tracked.init``): the world frame itself; the constant-velocity
 prediction; odometry from the constant-velocity motion, from no motion; the previous pose; a failed
 frame's odometry pose taken as tracked."""
+
+
+DOUBTFUL_RATIO = 2.0
+"""A prealignment whose loss exceeds this many times the median of the recent tracked losses is
+tried again from the previous pose."""
+
+
+@dataclass
+class Start:
+    """Where a frame's first stage starts (``TrackingStage.prealign``).
+
+    Attributes:
+        T_cw: [4, 4] float32 world-to-camera pose: the prediction or the prealignment's.
+        init: how that pose was found (``INITS``).
+        aligned: the prealignment of all the frame's pixels (None: there was none).
+        iterations: the prealignment's iterations (all its tries).
+    """
+
+    T_cw: Tensor
+    init: str
+    aligned: TrackingResult | None = None
+    iterations: int = 0
 
 
 @dataclass
@@ -93,18 +123,50 @@ class TrackingStage:
         self._previous = (obs, None)
         return Tracked(torch.eye(4, device=device), 0, float("nan"), False, "first_frame")
 
-    def track(self, static: StaticMap, obs: Observation, T_cw_predicted: Tensor, mask: MotionMask,
+    def prealign(self, obs: Observation, keyframe: Keyframe) -> Start:
+        """Where separation and the first stage start (module docstring): the constant-velocity
+        prediction, or with ``tracking.prealign`` (gauss_newton) the alignment of all of ``obs``'s
+        pixels to ``keyframe``'s RGB-D image from it, tried again from the previous pose when its
+        loss is doubtful (``DOUBTFUL_RATIO``)."""
+        predicted = self._trajectory.predicted_T_cw()
+        if not self._cfg.prealign or self._cfg.method != "gauss_newton" or keyframe is None or keyframe.obs is None:
+            return Start(predicted, "constant_velocity")
+        frame = FrameLevels(obs, None, self._cfg)
+
+        def align(T0: Tensor) -> TrackingResult:
+            return align_to_frame(frame, keyframe.obs, keyframe.static_pixels, keyframe.T_cw, T0, self._cfg,
+                                  self._cfg.levels)
+
+        result, init = align(predicted), "constant_velocity"
+        if self._doubtful(result.loss):
+            again = align(se3_inverse(self._trajectory.poses_wc[-1]))
+            iterations = result.iterations + again.iterations
+            if again.loss < result.loss or not math.isfinite(result.loss):
+                result, init = again, "previous_pose"
+            result = replace(result, iterations=iterations)
+        if not math.isfinite(result.loss):
+            return Start(predicted, "constant_velocity", None, result.iterations)
+        return Start(result.T_cw, init, result, result.iterations)
+
+    def track(self, static: StaticMap, obs: Observation, start: Start, mask: MotionMask,
               keyframe: Keyframe) -> Tracked:
-        """The first stage from ``T_cw_predicted`` [4, 4] on the pixels outside ``mask``
-        (``MotionMask.excluded``), with recovery (module docstring); ``keyframe`` is the latest
-        (``tracking.geometry``)."""
+        """The first stage from ``start`` (:meth:`prealign`) on the pixels outside ``mask``
+        (``MotionMask.excluded``; without a mask the prealignment, when there is one, is the
+        first stage's result), with recovery (module docstring); ``keyframe`` is the latest
+        (``tracking.photometric``, ``tracking.geometry``)."""
         usable = ~mask.excluded() if mask.masked else None
         frame = FrameLevels(obs, usable, self._cfg)
-        surface = self._surface(keyframe, frame)
-        result = self._first(static, frame, T_cw_predicted, usable, surface)
-        tracked = Tracked(result.T_cw, result.iterations, result.loss, self._diverged(result.pixels, result.loss))
+        target = self._target(keyframe)
+        surface = self._surface(keyframe, frame) if target is None else None
+        if start.aligned is not None and not mask.masked:
+            result = start.aligned
+        else:
+            result = self._first(static, frame, start.T_cw, usable, surface, target)
+            result = replace(result, iterations=result.iterations + start.iterations)
+        tracked = Tracked(result.T_cw, result.iterations, result.loss, self._diverged(result.pixels, result.loss),
+                          start.init)
         if tracked.failed and self._cfg.recovery and self._previous is not None:
-            tracked = self._recover(static, frame, T_cw_predicted, usable, surface, tracked)
+            tracked = self._recover(static, frame, start.T_cw, usable, surface, target, tracked)
         if tracked.failed:
             self._failed_in_a_row += 1
         else:
@@ -113,13 +175,24 @@ class TrackingStage:
             self._previous = (obs, usable)
         return tracked
 
+    def _target(self, keyframe: Keyframe) -> Keyframe | None:
+        """The keyframe the Gauss-Newton tracker aligns to (``tracking.photometric`` keyframe), if any."""
+        if self._cfg.method != "gauss_newton" or self._cfg.photometric != "keyframe":
+            return None
+        return keyframe if keyframe is not None and keyframe.obs is not None else None
+
     def _surface(self, keyframe: Keyframe, frame: FrameLevels) -> SurfaceView | None:
         return keyframe_surface(keyframe, frame, self._cfg) if self._cfg.method == "gauss_newton" else None
 
     def _first(self, static: StaticMap, frame: FrameLevels, T_cw_init: Tensor, usable: Tensor | None,
-               surface: SurfaceView | None) -> TrackingResult:
+               surface: SurfaceView | None, target: Keyframe | None) -> TrackingResult:
+        """One try of the first stage from ``T_cw_init``: Adam on renders, or Gauss-Newton alignment
+        to ``target``'s RGB-D image (when given) or to a render (``surface``: its geometry)."""
         if self._cfg.method == "adam":
             return track(static, frame.obs, T_cw_init, self._cfg, usable)
+        if target is not None:
+            return align_to_frame(frame, target.obs, target.static_pixels, target.T_cw, T_cw_init, self._cfg,
+                                  self._cfg.levels)
         gaussians = detached(static.gaussians())
         with torch.no_grad():
             out = render(frame.obs.camera(T_cw_init), gaussians)
@@ -131,14 +204,15 @@ class TrackingStage:
         return TrackingResult(polished.T_cw, result.iterations + polished.iterations, polished.loss, polished.pixels)
 
     def _recover(self, static: StaticMap, frame: FrameLevels, T_cw_predicted: Tensor, usable: Tensor | None,
-                 surface: SurfaceView | None, first: Tracked) -> Tracked:
+                 surface: SurfaceView | None, target: Keyframe | None, first: Tracked) -> Tracked:
         """Second chances for a failed frame (module docstring)."""
         previous_obs, previous_usable = self._previous
         T_cw_previous = se3_inverse(self._trajectory.poses_wc[self._trajectory.frames.index(previous_obs.index)])
         iterations = first.iterations
         odometries = []
         for init, T0 in (("odometry_velocity", T_cw_predicted), ("odometry", T_cw_previous)):
-            odo = odometry(frame, previous_obs, previous_usable, T_cw_previous, T0, self._cfg)
+            odo = align_to_frame(frame, previous_obs, previous_usable, T_cw_previous, T0, self._cfg,
+                                 self._cfg.odometry_levels)
             iterations += odo.iterations
             if not self._diverged(odo.pixels, odo.loss):
                 odometries.append((odo.loss, init, odo.T_cw))
@@ -146,7 +220,7 @@ class TrackingStage:
         starts = [(init, T_cw) for _, init, T_cw in odometries] + [("previous_pose", T_cw_previous)]
         best = None
         for init, T0 in starts:
-            result = self._first(static, frame, T0, usable, surface)
+            result = self._first(static, frame, T0, usable, surface, target)
             iterations += result.iterations
             if not self._diverged(result.pixels, result.loss) and (best is None or result.loss < best[1].loss):
                 best = (init, result)
@@ -166,6 +240,13 @@ class TrackingStage:
         if not self._cfg.joint_iterations:
             return None
         return refine_with_dynamic(static, dynamic, obs, T_cw, time, self._cfg, keyframe)
+
+    def _doubtful(self, loss: float) -> bool:
+        """A prealignment's loss not finite, or above ``DOUBTFUL_RATIO`` times the median of the
+        recent tracked losses (at least 3 known)."""
+        if not math.isfinite(loss):
+            return True
+        return len(self._losses) >= 3 and loss > DOUBTFUL_RATIO * statistics.median(self._losses)
 
     def _diverged(self, pixels: int, loss: float) -> bool:
         if pixels == 0 or not math.isfinite(loss):

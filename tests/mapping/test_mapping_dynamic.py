@@ -7,8 +7,9 @@ from d2gslam_warp.config import DynamicConfig, MappingConfig, TrackingConfig
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
-from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, optimise_dynamic
+from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, frame_view, optimise_dynamic
 from d2gslam_warp.mapping.dynamic_stage import DynamicMappingStage
+from d2gslam_warp.render import render
 
 
 def test_static_gaussians_on_a_moving_object_are_converted_not_duplicated():
@@ -117,3 +118,45 @@ def test_optimisation_holds_far_gaussians_fixed_and_caps_the_temporal_scale():
     for name, value in dynamic.parameters().items():
         assert torch.equal(value.detach()[:81], before[name]), name
     assert float(dynamic.log_scales.detach()[:, 3].exp().max()) <= 0.3 + 1e-6
+
+
+def test_new_downsample_keeps_a_random_share_as_wide_as_their_spacing():
+    """With ``new_downsample`` 4 about a quarter of the masked pixels get a Gaussian (binomial,
+    within 4 standard deviations), each twice as wide as the one-pixel Gaussians."""
+    background = wall()
+    obs, mask = observe(0, 0.0, background, patch(torch.tensor([0.1, 0.0, 1.5])))
+    full, sparse = DynamicMap("cpu"), DynamicMap("cpu")
+    for target, downsample in ((full, 1), (sparse, 4)):
+        expand_dynamic(background, target, obs, T_CW, mask, 0.0, DynamicConfig(new_downsample=downsample),
+                       MappingConfig(), torch.Generator().manual_seed(0))
+    n = len(full)
+    assert abs(len(sparse) - n / 4) < 4 * (n * 0.25 * 0.75) ** 0.5
+    width = lambda m: m.log_scales.detach()[:, :3].exp().median()  # noqa: E731
+    assert torch.isclose(width(sparse), 2 * width(full), rtol=0.05)
+
+
+def test_a_cropped_view_renders_the_window_of_the_whole_image():
+    """The view over the moving pixels' box (grown by 3 px, at least 16 a side) renders, with the
+    static and the dynamic map, the same pixels as that window of the whole image's render, and
+    holds the frame's images of the window. (Within 1e-3: the projection clamps the direction at
+    which it linearises a Gaussian to a band around the image, so the tails of Gaussians well
+    outside a small window are shaped slightly differently at its edges.)"""
+    background, obj = wall(), patch(torch.tensor([0.1, 0.0, 1.5]))
+    obs, mask = observe(0, 0.0, background, obj)
+    dynamic = DynamicMap("cpu")
+    expand_dynamic(background, dynamic, obs, T_CW, mask, 0.0, DynamicConfig(), MappingConfig(),
+                   torch.Generator().manual_seed(0))
+    frame = DynamicFrame(obs, T_CW, mask, 0.0)
+    view = frame_view(frame, 3)
+    rows, cols = torch.nonzero(mask, as_tuple=True)
+    y0, x0 = max(0, int(rows.min()) - 3), max(0, int(cols.min()) - 3)
+    h, w = view.rgb.shape[:2]
+    assert (h, w) == (view.camera.intrinsics.height, view.camera.intrinsics.width)
+    assert h >= 16 and w >= 16 and h < mask.shape[0] and w < mask.shape[1]
+    assert bool(view.moving.sum() == mask.sum())
+    whole = render(obs.camera(T_CW), background.gaussians(), dynamic.gaussians(), 0.0)
+    part = render(view.camera, background.gaussians(), dynamic.gaussians(), 0.0)
+    torch.testing.assert_close(part.color, whole.color[y0:y0 + h, x0:x0 + w], atol=1e-3, rtol=0)
+    torch.testing.assert_close(part.depth, whole.depth[y0:y0 + h, x0:x0 + w], atol=1e-3, rtol=0)
+    assert torch.equal(view.rgb, obs.rgb[y0:y0 + h, x0:x0 + w])
+    assert frame_view(frame, -1).rgb is obs.rgb

@@ -92,3 +92,34 @@ def test_aligns_frames_to_their_exact_relative_pose(static_synthetic, device, ga
         assert error < min(0.006, 0.4 * motion), (a, error, motion)
         assert angle < 0.3
         assert result.pixels > 0.5 * reference[0].depth.numel()
+
+
+@pytest.mark.cuda
+def test_the_alignment_runs_without_a_host_sync(static_synthetic):
+    """On CUDA, the alignment of a frame to another (three pyramids of three levels built, then 15
+    iterations) runs with torch's sync debug mode set to raise on any host synchronisation, and
+    the pose it leaves on the device is as good as the tested alignment's; ``.item()`` under the
+    same mode raises, so the mode is on and the check can fail."""
+    device = "cuda:0"
+    sequence = open_tum_sequence(static_synthetic)
+    aligner = GaussNewtonAligner(NOISE)
+    identity = torch.eye(4, device=device)
+    warm = pair(sequence, 10, 11, device, 3)
+    aligner.align(*warm[:3], identity, identity, [6, 5, 4])
+    moved, aligned = (Observation.from_frame(sequence[i], sequence.intrinsics, device) for i in (30, 31))
+    sizes = level_sizes(moved.intrinsics.width, moved.intrinsics.height, 3, 16)
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        reference = reference_pyramid(aligned.rgb, aligned.depth, aligned.intrinsics, sizes)
+        moving = moving_pyramid(moved.rgb, None, moved.intrinsics, sizes)
+        surface = surface_pyramid(moved.depth, None, moved.intrinsics, sizes)
+        best, _, iterations = aligner.iterate(reference, moving, surface, identity, identity, [6, 5, 4])
+        with pytest.raises(RuntimeError):
+            best.sum().item()
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    M_true = np.linalg.inv(sequence[30].T_wc_gt) @ sequence[31].T_wc_gt
+    E = np.linalg.inv(M_true) @ best[0].double().cpu().numpy()
+    assert iterations == 15
+    assert np.linalg.norm(E[:3, 3]) < min(0.006, 0.4 * np.linalg.norm(M_true[:3, 3]))

@@ -5,20 +5,22 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.config import load_config
+from d2gslam_warp.config import TrackingConfig, load_config
 from d2gslam_warp.data.tum import open_tum_sequence
+from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.mapping.keyframes import Keyframe
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.pipeline import Pipeline
+from d2gslam_warp.tracking.stage import TrackingStage
 
 FRAMES = 12
 CORRUPTED = 5
 
 
-def run(sequence, method: str, device: str, corrupt: bool):
+def run(sequence, settings: list[str], device: str, corrupt: bool):
     """Frame stats and camera positions [FRAMES, 3] of a short run, frame ``CORRUPTED``'s images
     replaced by noise when ``corrupt`` (colour uniform in [0, 1], depth uniform in 0.5-5 m)."""
-    config = load_config("configs/synthetic.yaml", ["mapping.iterations=30", "separation.enabled=false",
-                                                    f"tracking.method={method}"])
+    config = load_config("configs/synthetic.yaml", ["mapping.iterations=30", "separation.enabled=false", *settings])
     pipeline = Pipeline(config, device)
     rng = np.random.default_rng(0)
     stats, positions = [], []
@@ -34,14 +36,17 @@ def run(sequence, method: str, device: str, corrupt: bool):
 
 
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("method", ["adam", "gauss_newton"])
-def test_a_corrupted_frame_fails_and_the_next_frames_track_again(static_synthetic, device, method):
+@pytest.mark.parametrize("settings", [
+    pytest.param(["tracking.method=adam"], id="adam"),
+    pytest.param(["tracking.method=gauss_newton"], id="gauss_newton-keyframe"),
+    pytest.param(["tracking.method=gauss_newton", "tracking.photometric=render"], id="gauss_newton-render")])
+def test_a_corrupted_frame_fails_and_the_next_frames_track_again(static_synthetic, device, settings):
     """The corrupted frame fails alone; every later frame tracks, from the constant-velocity
     prediction or recovered, within 2 cm of where the run without the corrupted frame put it and
     within 3 cm of the truth (relative to frame 0, the world frame)."""
     sequence = open_tum_sequence(static_synthetic)
-    clean_stats, clean = run(sequence, method, device, False)
-    stats, positions = run(sequence, method, device, True)
+    clean_stats, clean = run(sequence, settings, device, False)
+    stats, positions = run(sequence, settings, device, True)
     gt = sequence.gt_poses()
     true = (np.linalg.inv(gt[0]) @ gt)[:FRAMES, :3, 3]
     assert not any(s.tracking_failed for s in clean_stats)
@@ -52,3 +57,27 @@ def test_a_corrupted_frame_fails_and_the_next_frames_track_again(static_syntheti
     assert np.linalg.norm(positions[after] - true[after], axis=1).max() < 0.03
     assert all(s.tracking_init in ("constant_velocity", "odometry_velocity", "odometry", "previous_pose")
                for s in stats[after])
+
+
+@pytest.mark.parametrize("history", [pytest.param([0.005] * 3, id="trusted"), pytest.param([1e-6] * 3, id="doubtful")])
+def test_the_prealignment_starts_near_the_truth_from_a_stale_prediction(static_synthetic, history):
+    """The last two poses are frames 16 and 20, so the constant-velocity prediction of frame 21 is
+    four frames' motion ahead (about 2 cm): the prealignment to keyframe 20 starts there and lands
+    within 6 mm of the true pose of frame 21 (relative to frame 0). When every loss looks doubtful
+    against the history (the second case), it tries the previous pose as well and keeps the lower
+    loss, twice the iterations."""
+    sequence = open_tum_sequence(static_synthetic)
+    gt = sequence.gt_poses()
+    T_wc = [torch.tensor(np.linalg.inv(gt[0]) @ gt[i], dtype=torch.float32) for i in (16, 20, 21)]
+    stage = TrackingStage(TrackingConfig())
+    stage.load_state_dict({"losses": history, "failed_in_a_row": 0, "previous": None, "trajectory": {
+        "poses_wc": T_wc[:2], "frames": [16, 20], "keyframe_of": [[16, 0], [20, 1]], "first_timestamp": 0.0}})
+    keyframe = Keyframe(20, Observation.from_frame(sequence[20], sequence.intrinsics, "cpu"), se3_inverse(T_wc[1]))
+    predicted = stage.trajectory.predicted_T_cw()
+    start = stage.prealign(Observation.from_frame(sequence[21], sequence.intrinsics, "cpu"), keyframe)
+    error = lambda T_cw: float((se3_inverse(T_cw)[:3, 3] - T_wc[2][:3, 3]).norm())  # noqa: E731
+    assert error(predicted) > 0.015
+    assert error(start.T_cw) < 0.006, (error(predicted), error(start.T_cw), start.init)
+    assert start.aligned is not None and start.aligned.T_cw is start.T_cw
+    single = sum(TrackingConfig().levels[-2:])  # the 64x48 pyramid has two levels
+    assert start.iterations == (single if history[0] > 1e-3 else 2 * single)
