@@ -64,9 +64,11 @@ class TrackingConfig:
         "of the static map (photometric option), a few Levenberg-Marquardt iterations per pyramid level "
         "(tracking/dense.py); 'adam': Adam steps on the paper's loss, a full render per step (tracking/track.py), "
         "about 100 times the tracking time (README, Tracking).", "gauss_newton")
-    levels: list[int] = field(default_factory=lambda: [4, 3, 3], metadata={
+    levels: list[int] = field(default_factory=lambda: [4, 4, 4, 3, 3], metadata={
         "help": "gauss_newton: iterations per pyramid level, coarsest first (each level half the size of the next; "
-                "levels narrower than min_level_width are left out, with their iterations)."})
+                "levels narrower than min_level_width are left out, with their iterations: 4 / 3 / 3 at 160x120, "
+                "all five at 640x480, where three levels left 10 cm steps of the 15-frame synthetic sequence "
+                "unresolved)."})
     min_level_width: int = doc("gauss_newton: the coarsest pyramid level is at least this many pixels wide.", 32)
     sigma_color: float = doc("gauss_newton: photometric noise and Huber threshold, intensity in [0, 1].", 0.02)
     sigma_depth: float = doc("gauss_newton: point-to-plane noise and Huber threshold, metres.", 0.01)
@@ -94,7 +96,7 @@ class TrackingConfig:
                          "frame-to-frame RGB-D odometry against the previous frame (from the constant-velocity "
                          "motion and from none) and the previous pose; the lowest loss that does not fail is kept.",
                          True)
-    odometry_levels: list[int] = field(default_factory=lambda: [8, 6, 4], metadata={
+    odometry_levels: list[int] = field(default_factory=lambda: [8, 8, 8, 6, 4], metadata={
         "help": "Recovery's frame-to-frame odometry: iterations per pyramid level, coarsest first."})
     reanchor_after: int = doc("After this many failed frames in a row the next failed frame is taken at its "
                               "odometry pose as tracked (mapped, the loss history restarted), so that a run "

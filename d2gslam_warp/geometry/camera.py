@@ -125,5 +125,10 @@ def backproject(depth: Tensor, K: Tensor) -> Tensor:
 
 
 def back_project(depth: Tensor, intrinsics: Intrinsics) -> Tensor:
-    """[H, W, 3] camera-frame points of every pixel of ``depth`` [H, W] (metres; zero where it is 0)."""
-    return backproject(depth, torch.as_tensor(intrinsics.K, dtype=depth.dtype, device=depth.device))
+    """[H, W, 3] camera-frame points of every pixel of ``depth`` [H, W] (metres; zero where it is 0),
+    the intrinsics taken as numbers (no host-to-device copy: nothing waits for the device)."""
+    H, W = depth.shape
+    u, v = pixel_grid(H, W, depth.dtype, depth.device).unbind(-1)
+    x = (u - intrinsics.cx) / intrinsics.fx
+    y = (v - intrinsics.cy) / intrinsics.fy
+    return torch.stack([x * depth, y * depth, depth], dim=-1)

@@ -70,12 +70,15 @@ class Start:
 
     Attributes:
         T_cw: [4, 4] float32 world-to-camera pose: the prediction or the prealignment's.
-        init: how that pose was found (``INITS``).
+        predicted: [4, 4] float32 the constant-velocity prediction (what a frame that fails keeps
+            when no odometry passes).
+        init: how ``T_cw`` was found (``INITS``).
         aligned: the prealignment of all the frame's pixels (None: there was none).
         iterations: the prealignment's iterations (all its tries).
     """
 
     T_cw: Tensor
+    predicted: Tensor
     init: str
     aligned: TrackingResult | None = None
     iterations: int = 0
@@ -130,7 +133,7 @@ class TrackingStage:
         loss is doubtful (``DOUBTFUL_RATIO``)."""
         predicted = self._trajectory.predicted_T_cw()
         if not self._cfg.prealign or self._cfg.method != "gauss_newton" or keyframe is None or keyframe.obs is None:
-            return Start(predicted, "constant_velocity")
+            return Start(predicted, predicted, "constant_velocity")
         frame = FrameLevels(obs, None, self._cfg)
 
         def align(T0: Tensor) -> TrackingResult:
@@ -145,8 +148,8 @@ class TrackingStage:
                 result, init = again, "previous_pose"
             result = replace(result, iterations=iterations)
         if not math.isfinite(result.loss):
-            return Start(predicted, "constant_velocity", None, result.iterations)
-        return Start(result.T_cw, init, result, result.iterations)
+            return Start(predicted, predicted, "constant_velocity", None, result.iterations)
+        return Start(result.T_cw, predicted, init, result, result.iterations)
 
     def track(self, static: StaticMap, obs: Observation, start: Start, mask: MotionMask,
               keyframe: Keyframe) -> Tracked:
@@ -166,7 +169,7 @@ class TrackingStage:
         tracked = Tracked(result.T_cw, result.iterations, result.loss, self._diverged(result.pixels, result.loss),
                           start.init)
         if tracked.failed and self._cfg.recovery and self._previous is not None:
-            tracked = self._recover(static, frame, start.T_cw, usable, surface, target, tracked)
+            tracked = self._recover(static, frame, start, usable, surface, target, tracked)
         if tracked.failed:
             self._failed_in_a_row += 1
         else:
@@ -203,14 +206,14 @@ class TrackingStage:
                                self._cfg, self._cfg.polish_iterations, usable)
         return TrackingResult(polished.T_cw, result.iterations + polished.iterations, polished.loss, polished.pixels)
 
-    def _recover(self, static: StaticMap, frame: FrameLevels, T_cw_predicted: Tensor, usable: Tensor | None,
+    def _recover(self, static: StaticMap, frame: FrameLevels, start: Start, usable: Tensor | None,
                  surface: SurfaceView | None, target: Keyframe | None, first: Tracked) -> Tracked:
         """Second chances for a failed frame (module docstring)."""
         previous_obs, previous_usable = self._previous
         T_cw_previous = se3_inverse(self._trajectory.poses_wc[self._trajectory.frames.index(previous_obs.index)])
         iterations = first.iterations
         odometries = []
-        for init, T0 in (("odometry_velocity", T_cw_predicted), ("odometry", T_cw_previous)):
+        for init, T0 in (("odometry_velocity", start.T_cw), ("odometry", T_cw_previous)):
             odo = align_to_frame(frame, previous_obs, previous_usable, T_cw_previous, T0, self._cfg,
                                  self._cfg.odometry_levels)
             iterations += odo.iterations
@@ -226,7 +229,7 @@ class TrackingStage:
                 best = (init, result)
         if best is not None:
             return Tracked(best[1].T_cw, iterations, best[1].loss, False, best[0], True)
-        T_cw = odometries[0][2] if odometries else T_cw_predicted
+        T_cw = odometries[0][2] if odometries else start.predicted
         if self._cfg.reanchor_after and self._failed_in_a_row >= self._cfg.reanchor_after and odometries:
             self._losses.clear()
             return Tracked(T_cw, iterations, first.loss, False, "reanchored", True)
