@@ -3,7 +3,8 @@
 tracking (prealignment) -> separation (mask at that pose) -> tracking (first stage) ->
 separation (mask at the tracked pose) -> tracking (joint stage, once the dynamic map is mature) ->
 separation (accept the mask, revise the recent ones) -> static mapping (keyframe?) -> bundle
-adjustment -> static mapping (optimise) -> dynamic mapping. Frame 0 fixes the world frame and seeds the static map.
+adjustment -> static mapping (optimise) -> dynamic mapping. Frame 0 fixes the world frame and
+seeds the static map.
 """
 
 import torch

@@ -117,18 +117,20 @@ def backproject(depth: Tensor, K: Tensor) -> Tensor:
     Returns:
         [H, W, 3] points in the camera frame, metres, with ``points[..., 2] == depth``.
     """
-    H, W = depth.shape
-    u, v = pixel_grid(H, W, depth.dtype, depth.device).unbind(-1)
-    y = (v - K[1, 2]) / K[1, 1]
-    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return torch.stack([x * depth, y * depth, depth], dim=-1)
+    return _scaled_rays(depth, K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1])
 
 
 def back_project(depth: Tensor, intrinsics: Intrinsics) -> Tensor:
     """[H, W, 3] camera-frame points of every pixel of ``depth`` [H, W] (metres; zero where it is 0),
     the intrinsics taken as numbers (no host-to-device copy: nothing waits for the device)."""
+    return _scaled_rays(depth, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, 0.0)
+
+
+def _scaled_rays(depth: Tensor, fx, fy, cx, cy, skew) -> Tensor:
+    """``depth * K^-1 (u, v, 1)`` of every pixel for the upper-triangular ``K`` of these entries
+    (numbers, or 0-d tensors on ``depth``'s device)."""
     H, W = depth.shape
     u, v = pixel_grid(H, W, depth.dtype, depth.device).unbind(-1)
-    x = (u - intrinsics.cx) / intrinsics.fx
-    y = (v - intrinsics.cy) / intrinsics.fy
+    y = (v - cy) / fy
+    x = (u - cx - skew * y) / fx
     return torch.stack([x * depth, y * depth, depth], dim=-1)

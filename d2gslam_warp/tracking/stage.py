@@ -135,14 +135,9 @@ class TrackingStage:
         if not self._cfg.prealign or self._cfg.method != "gauss_newton" or keyframe is None or keyframe.obs is None:
             return Start(predicted, predicted, "constant_velocity")
         frame = FrameLevels(obs, None, self._cfg)
-
-        def align(T0: Tensor) -> TrackingResult:
-            return align_to_frame(frame, keyframe.obs, keyframe.static_pixels, keyframe.T_cw, T0, self._cfg,
-                                  self._cfg.levels)
-
-        result, init = align(predicted), "constant_velocity"
+        result, init = self._align_to_keyframe(frame, keyframe, predicted), "constant_velocity"
         if self._doubtful(result.loss):
-            again = align(se3_inverse(self._trajectory.poses_wc[-1]))
+            again = self._align_to_keyframe(frame, keyframe, se3_inverse(self._trajectory.poses_wc[-1]))
             iterations = result.iterations + again.iterations
             if again.loss < result.loss or not math.isfinite(result.loss):
                 result, init = again, "previous_pose"
@@ -194,8 +189,7 @@ class TrackingStage:
         if self._cfg.method == "adam":
             return track(static, frame.obs, T_cw_init, self._cfg, usable)
         if target is not None:
-            return align_to_frame(frame, target.obs, target.static_pixels, target.T_cw, T_cw_init, self._cfg,
-                                  self._cfg.levels)
+            return self._align_to_keyframe(frame, target, T_cw_init)
         gaussians = detached(static.gaussians())
         with torch.no_grad():
             out = render(frame.obs.camera(T_cw_init), gaussians)
@@ -205,6 +199,12 @@ class TrackingStage:
         polished = refine_pose(frame.obs, result.T_cw, lambda T_cw: render(frame.obs.camera(T_cw), gaussians),
                                self._cfg, self._cfg.polish_iterations, usable)
         return TrackingResult(polished.T_cw, result.iterations + polished.iterations, polished.loss, polished.pixels)
+
+    def _align_to_keyframe(self, frame: FrameLevels, keyframe: Keyframe, T_cw_init: Tensor) -> TrackingResult:
+        """Gauss-Newton alignment of ``frame`` to ``keyframe``'s RGB-D image (its static pixels, at
+        its pose) from ``T_cw_init`` [4, 4], ``tracking.levels`` iterations."""
+        return align_to_frame(frame, keyframe.obs, keyframe.static_pixels, keyframe.T_cw, T_cw_init, self._cfg,
+                              self._cfg.levels)
 
     def _recover(self, static: StaticMap, frame: FrameLevels, start: Start, usable: Tensor | None,
                  surface: SurfaceView | None, target: Keyframe | None, first: Tracked) -> Tracked:
@@ -247,15 +247,17 @@ class TrackingStage:
     def _doubtful(self, loss: float) -> bool:
         """A prealignment's loss not finite, or above ``DOUBTFUL_RATIO`` times the median of the
         recent tracked losses (at least 3 known)."""
-        if not math.isfinite(loss):
-            return True
-        return len(self._losses) >= 3 and loss > DOUBTFUL_RATIO * statistics.median(self._losses)
+        return not math.isfinite(loss) or self._above_recent(loss, DOUBTFUL_RATIO)
 
     def _diverged(self, pixels: int, loss: float) -> bool:
         if pixels == 0 or not math.isfinite(loss):
             return True
         ratio = self._cfg.max_loss_ratio
-        return ratio > 0 and len(self._losses) >= 3 and loss > ratio * statistics.median(self._losses)
+        return ratio > 0 and self._above_recent(loss, ratio)
+
+    def _above_recent(self, loss: float, ratio: float) -> bool:
+        """``loss`` above ``ratio`` times the median of the recent tracked losses (at least 3 known)."""
+        return len(self._losses) >= 3 and loss > ratio * statistics.median(self._losses)
 
     def state_dict(self) -> dict:
         previous = None
