@@ -18,7 +18,12 @@ tests/fixtures/pipeline_reference.json`` names the commit). It was recorded once
 metrics.json gained ``tracking_init``, ``tracking_recovered_frames`` and
 ``tracking_iterations_mean``, every other value unchanged bit for bit, and again when the
 Gauss-Newton tracker (aligned to the latest keyframe, with the prealignment before separation)
-became the default, which changed every run's trajectory and with it its masks and maps.
+became the default, which changed every run's trajectory and with it its masks and maps, and
+again when the optimisation loops stopped reading back from the device (fused Adam skipping a
+step on the device, the SSIM's five moments filtered in one pass, the spatial term's neighbour
+sum gathered with ``index_select``): trajectories and masks unchanged, map sizes and render
+scores changed in the last digits (the synthetic mover run: 3695 -> 3700 static Gaussians,
+whole-image PSNR 22.31 -> 22.38 dB).
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

@@ -90,13 +90,15 @@ class DynamicMap(GaussianParameters):
             "colors": static["colors"],
         })
 
-    def velocities(self) -> Tensor:
+    def velocities(self, at: float | None = None) -> Tensor:
         """[M, 3] velocity ``b / c`` of every Gaussian, metres per second, differentiable.
 
         The sliced mean ``mu_xyz + (t - mu_t) b / c`` is linear in t, so the velocity is the
-        difference of the slices one second apart (the slicing kernel and its adjoint)."""
+        difference of the slices one second apart (the slicing kernel and its adjoint), taken from
+        time ``at`` (seconds; None: the Gaussians' mean time, one readback), which should lie
+        near their times to keep the difference precise."""
         g = self.gaussians()
-        t0 = float(self.times.detach().mean()) if len(self) else 0.0
+        t0 = at if at is not None else float(self.times.detach().mean()) if len(self) else 0.0
         return slice_dynamic(g, t0 + 1.0)[0] - slice_dynamic(g, t0)[0]
 
     def prune(self, min_opacity: float) -> int:

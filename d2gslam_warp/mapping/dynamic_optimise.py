@@ -22,6 +22,10 @@ With ``dynamic.crop_margin`` at 0 or more, each frame is rendered and compared o
 box of its moving pixels grown by that margin, not the whole image (``frame_view``; the static map
 is fixed, so outside the box only dynamic Gaussians that stray there go unseen).
 
+As in keyframe optimisation (``optimise.py``), the steps read nothing back from the device: the
+renders share pair buffers, a step whose loss is not finite or whose render lost pairs is skipped
+on the device, and the buffers may grow every ``CHECK_EVERY`` steps.
+
 Two bounds keep the Gaussians to the times the buffer constrains. The 4D Gaussians whose temporal
 weight is below ``dynamic.active_weight`` at every buffer frame's time are held fixed (their
 gradients are zeroed; Adam, which normalises gradient magnitudes, would otherwise move a nearly
@@ -41,9 +45,9 @@ from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
 from d2gslam_warp.losses import color_loss, depth_l1
-from d2gslam_warp.mapping.optimise import adam, replayed, step_if_finite
+from d2gslam_warp.mapping.optimise import CHECK_EVERY, adam, masked_step, replayed
 from d2gslam_warp.observation import Observation
-from d2gslam_warp.render import Camera, StaticGaussians, detached, render, slice_dynamic
+from d2gslam_warp.render import Camera, PairBuffer, StaticGaussians, detached, render, slice_dynamic
 
 
 @dataclass
@@ -124,39 +128,49 @@ class LossTerms:
     def total(self) -> Tensor:
         return self.color + self.depth + self.spatial + self.motion
 
+    def kept(self, keep: Tensor, other: "LossTerms | None") -> "LossTerms":
+        """These terms (detached) where ``keep`` ([] bool) holds, else ``other``'s (NaN without)."""
+        def pick(new: Tensor, old: Tensor | None) -> Tensor:
+            old = torch.full_like(new, float("nan")) if old is None else old
+            return torch.where(keep, new.detach(), old)
+
+        return LossTerms(*(pick(getattr(self, name), None if other is None else getattr(other, name))
+                           for name in ("color", "depth", "spatial", "motion")))
+
 
 def hybrid_terms(static: StaticGaussians, dynamic: DynamicMap, view: FrameView, cfg: DynamicConfig,
-                 ssim_weight: float) -> tuple[Tensor, Tensor]:
+                 ssim_weight: float, pairs: PairBuffer | None = None) -> tuple[Tensor, Tensor, Tensor | None]:
     """Weighted ``L_c`` and ``L_d`` of the render of ``static`` (held fixed: detached) and the
-    dynamic Gaussians over ``view`` at its frame's time."""
-    out = render(view.camera, static, dynamic.gaussians(), view.time)
+    dynamic Gaussians over ``view`` at its frame's time, and the render's ``fits``."""
+    out = render(view.camera, static, dynamic.gaussians(), view.time, pairs=pairs)
     l_color = color_loss(out.color, view.rgb, ssim_weight)
     l_depth = depth_l1(out.expected_depth(), view.depth)
-    return cfg.lambda_color * l_color, cfg.lambda_depth * l_depth
+    return cfg.lambda_color * l_color, cfg.lambda_depth * l_depth, out.fits
 
 
-def spatial_term(dynamic: DynamicMap, neighbours: Neighbours) -> Tensor:
+def spatial_term(dynamic: DynamicMap, neighbours: Neighbours, at: float | None = None) -> Tensor:
     """Unweighted ``L_sp``: mean over Gaussians with neighbours of the distance between a
-    Gaussian's velocity and the mean velocity of its neighbours, metres per second."""
+    Gaussian's velocity (taken from time ``at``, see ``DynamicMap.velocities``) and the mean
+    velocity of its neighbours, metres per second; 0 when none has neighbours."""
     has = neighbours.found
-    if not bool(has.any()):
-        return dynamic.positions.sum() * 0.0
-    v = dynamic.velocities()
-    index = neighbours.index[has]
-    summed = (v[index.clamp(min=0)] * (index >= 0).unsqueeze(-1)).sum(dim=1)
-    mean = summed / neighbours.count[has].unsqueeze(-1)
-    return (v[has] - mean).norm(dim=1).mean()
+    v = dynamic.velocities(at)
+    index = neighbours.index
+    # index_select, not v[index]: its backward adds into the rows (index_add_) instead of sorting
+    gathered = torch.index_select(v, 0, index.clamp(min=0).reshape(-1)).reshape(*index.shape, 3)
+    summed = (gathered * (index >= 0).unsqueeze(-1)).sum(dim=1)
+    mean = summed / neighbours.count.clamp(min=1).unsqueeze(-1)
+    distance = torch.where(has, (v - mean).norm(dim=1), torch.zeros_like(v[:, 0]))
+    return distance.sum() / has.sum().clamp(min=1)
 
 
-def motion_term(dynamic: DynamicMap, nxt: FrameView) -> Tensor:
+def motion_term(dynamic: DynamicMap, nxt: FrameView, pairs: PairBuffer | None = None) -> tuple[Tensor, Tensor | None]:
     """Unweighted ``L_mc``: L1 between the dynamic Gaussians alone, sliced at the time of ``nxt``
-    (the next frame's view) and rendered over it, and its colour on its moving pixels."""
-    out = render(nxt.camera, None, dynamic.gaussians(), nxt.time)
+    (the next frame's view) and rendered over it, and its colour on its moving pixels; and the
+    render's ``fits``."""
+    out = render(nxt.camera, None, dynamic.gaussians(), nxt.time, pairs=pairs)
     moving = nxt.moving.unsqueeze(-1)
     count = nxt.moving.sum().clamp(min=1) * 3
-    return torch.where(moving, (out.color - nxt.rgb).abs(), torch.zeros_like(out.color)).sum() / count
-
-
+    return torch.where(moving, (out.color - nxt.rgb).abs(), torch.zeros_like(out.color)).sum() / count, out.fits
 def velocity_neighbours(dynamic: DynamicMap, time: float, cfg: DynamicConfig) -> Neighbours:
     """The ``spatial_neighbours`` nearest dynamic Gaussians of each, by their positions at ``time``."""
     with torch.no_grad():
@@ -182,38 +196,79 @@ def hold_fixed(params: dict[str, Tensor], free: Tensor) -> list[RemovableHandle]
     return [p.register_hook(hook) for p in params.values()]
 
 
+def both(a: Tensor | None, b: Tensor | None) -> Tensor | None:
+    """``a & b`` of two optional [] bool tensors (None counts as true)."""
+    return b if a is None else a if b is None else a & b
+
+
+class DynamicSteps:
+    """The retrospective optimisation between its steps: the optimiser over the dynamic map,
+    the renders' pair buffers, the neighbours of the spatial term and the gradient hooks that hold
+    inactive Gaussians fixed (``close`` removes them). ``buffer[-1]`` is the current frame."""
+
+    def __init__(self, static: StaticMap, dynamic: DynamicMap, buffer: list[DynamicFrame], cfg: DynamicConfig,
+                 ssim_weight: float, generator: torch.Generator):
+        self._dynamic, self._cfg, self._ssim_weight, self._generator = dynamic, cfg, ssim_weight, generator
+        self.optimiser = adam(dynamic.parameters(), {
+            "positions": cfg.lr_means, "times": cfg.lr_time, "log_scales": cfg.lr_scales,
+            "rotors_left": cfg.lr_rotation, "rotors_right": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity,
+            "colors": cfg.lr_color})
+        self._now = buffer[-1].time
+        self._neighbours = velocity_neighbours(dynamic, self._now, cfg) if cfg.lambda_spatial > 0 else None
+        self._fixed = detached(static.gaussians())
+        self._past = len(buffer) - 1 if cfg.retrospective else 0
+        frames = buffer if cfg.retrospective else buffer[-1:]
+        self._handles = hold_fixed(dynamic.parameters(), active_in_buffer(dynamic, frames, cfg.active_weight))
+        self._max_log_time_scale = math.log(cfg.max_time_sigma)
+        self._views = [frame_view(frame, cfg.crop_margin) for frame in buffer]
+        self.hybrid_pairs, self.motion_pairs = PairBuffer(), PairBuffer()
+        self.last: LossTerms | None = None
+        """The terms of the last step that ran (NaN until one has)."""
+
+    def step(self, step: int) -> None:
+        """Optimisation step ``step`` (the current frame or a replayed one); no host sync once the
+        pair buffers are sized."""
+        cfg = self._cfg
+        i = replayed(step, self._past, self._generator)
+        i = len(self._views) - 1 if i is None else i
+        color, depth, fits = hybrid_terms(self._fixed, self._dynamic, self._views[i], cfg, self._ssim_weight,
+                                          self.hybrid_pairs)
+        zero = color * 0.0
+        spatial = zero if self._neighbours is None else \
+            cfg.lambda_spatial * spatial_term(self._dynamic, self._neighbours, self._now)
+        motion = zero
+        if cfg.lambda_motion > 0 and i + 1 < len(self._views):
+            l_motion, motion_fits = motion_term(self._dynamic, self._views[i + 1], self.motion_pairs)
+            motion, fits = cfg.lambda_motion * l_motion, both(fits, motion_fits)
+        terms = LossTerms(color, depth, spatial, motion)
+        ran = torch.isfinite(masked_step(self.optimiser, terms.total(), fits, self._dynamic.colors))
+        with torch.no_grad():
+            self._dynamic.log_scales[:, 3].clamp_(max=self._max_log_time_scale)
+        self.last = terms.kept(ran, self.last)
+
+    def grow(self) -> None:
+        """Let the pair buffers grow (one readback each)."""
+        self.hybrid_pairs.grow()
+        self.motion_pairs.grow()
+
+    def close(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+
+
 def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[DynamicFrame], cfg: DynamicConfig,
                      ssim_weight: float, generator: torch.Generator) -> LossTerms | None:
     """Run the retrospective optimisation; ``buffer[-1]`` is the current frame. Returns the terms
-    of the last finite step (None if no step ran). A step whose loss is not finite is skipped."""
+    of the last step that ran (NaN if none did; None if there was nothing to optimise). A step
+    whose loss is not finite is skipped."""
     if not len(dynamic) or not cfg.iterations:
         return None
-    optimiser = adam(dynamic.parameters(), {
-        "positions": cfg.lr_means, "times": cfg.lr_time, "log_scales": cfg.lr_scales, "rotors_left": cfg.lr_rotation,
-        "rotors_right": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color})
-    neighbours = velocity_neighbours(dynamic, buffer[-1].time, cfg) if cfg.lambda_spatial > 0 else None
-    fixed = detached(static.gaussians())
-    past = len(buffer) - 1 if cfg.retrospective else 0
-    frames = buffer if cfg.retrospective else buffer[-1:]
-    handles = hold_fixed(dynamic.parameters(), active_in_buffer(dynamic, frames, cfg.active_weight))
-    max_log_time_scale = math.log(cfg.max_time_sigma)
-    views = [frame_view(frame, cfg.crop_margin) for frame in buffer]
-    last = None
+    steps = DynamicSteps(static, dynamic, buffer, cfg, ssim_weight, generator)
     try:
         for step in range(cfg.iterations):
-            i = replayed(step, past, generator)
-            i = len(buffer) - 1 if i is None else i
-            color, depth = hybrid_terms(fixed, dynamic, views[i], cfg, ssim_weight)
-            zero = color * 0.0
-            spatial = cfg.lambda_spatial * spatial_term(dynamic, neighbours) if neighbours is not None else zero
-            motion = cfg.lambda_motion * motion_term(dynamic, views[i + 1]) \
-                if cfg.lambda_motion > 0 and i + 1 < len(buffer) else zero
-            terms = LossTerms(color, depth, spatial, motion)
-            if step_if_finite(optimiser, terms.total(), dynamic.colors):
-                with torch.no_grad():
-                    dynamic.log_scales[:, 3].clamp_(max=max_log_time_scale)
-                last = terms
+            if step and step % CHECK_EVERY == 0:
+                steps.grow()
+            steps.step(step)
     finally:
-        for handle in handles:
-            handle.remove()
-    return last
+        steps.close()
+    return steps.last

@@ -8,6 +8,11 @@ depth over valid pixels, both over the keyframe's static pixels only. Learning r
 group from the config. Every ``densify_every`` steps (before the last) the new keyframe's
 under-fit pixels receive new Gaussians (``expansion.densify``) and the optimiser starts afresh
 over the grown map.
+
+The steps between read nothing back from the device (``MapSteps.step``): the renders share a
+pair buffer (``render/pairs.py``) sized by the first, a step whose loss is not finite or whose
+render lost pairs is skipped by fused Adam on the device, and the buffer may grow every
+``CHECK_EVERY`` steps (one readback).
 """
 
 import torch
@@ -18,12 +23,17 @@ from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.losses import color_loss, depth_l1
 from d2gslam_warp.mapping.expansion import densify
 from d2gslam_warp.mapping.keyframes import Keyframe
-from d2gslam_warp.render import render
+from d2gslam_warp.render import PairBuffer, render
+
+CHECK_EVERY = 10
+"""Steps between the readbacks that let an optimisation loop's pair buffer grow."""
 
 
-def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
-    """``lambda_c L_c + lambda_d L_d`` of one keyframe rendered from the map."""
-    out = render(kf.obs.camera(kf.T_cw), static.gaussians())
+def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig,
+                 pairs: PairBuffer | None = None) -> tuple[Tensor, Tensor | None]:
+    """``lambda_c L_c + lambda_d L_d`` of one keyframe rendered from the map, and the render's
+    ``fits`` (None without ``pairs``)."""
+    out = render(kf.obs.camera(kf.T_cw), static.gaussians(), pairs=pairs)
     color, target = out.color, kf.obs.rgb
     if kf.static_pixels is not None:
         # pixels of moving content are compared with the render itself: no L1 error there, and SSIM
@@ -32,27 +42,52 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig) -> Tensor:
         target = torch.where(keep, target, color.detach())
     l_color = color_loss(color, target, cfg.ssim_weight)
     l_depth = depth_l1(out.expected_depth(), kf.obs.depth, kf.static_pixels)
-    return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth
+    return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth, out.fits
+
+
+class MapSteps:
+    """The keyframe optimisation between its steps: the map's optimiser and the renders' pair
+    buffer. ``keyframes[-1]`` is the new keyframe, the ``cfg.window`` before it the window."""
+
+    def __init__(self, static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
+                 generator: torch.Generator):
+        self._static, self._cfg, self._generator = static, cfg, generator
+        self._new = keyframes[-1]
+        self._window = keyframes[-1 - cfg.window:-1]
+        self._anchor = len(keyframes) - 1
+        self.optimiser = map_optimiser(static, cfg)
+        self.pairs = PairBuffer()
+
+    def step(self, step: int) -> Tensor:
+        """Optimisation step ``step`` (the new keyframe or a window keyframe, ``replayed``); no
+        host sync once the pair buffer is sized. Returns [] the loss, NaN if the step was skipped."""
+        past = replayed(step, len(self._window), self._generator)
+        kf = self._new if past is None else self._window[past]
+        loss, fits = mapping_loss(self._static, kf, self._cfg, self.pairs)
+        return masked_step(self.optimiser, loss, fits, self._static.colors)
+
+    def densify(self) -> None:
+        """Grow the map at the new keyframe's under-fit pixels; a grown map gets a fresh optimiser
+        and pair buffer."""
+        new = self._new
+        if densify(self._static, new.obs, new.T_cw, new.static_pixels, self._cfg, self._generator, self._anchor):
+            self.optimiser = map_optimiser(self._static, self._cfg)
+            self.pairs = PairBuffer()
 
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
                  generator: torch.Generator) -> float:
     """Run the keyframe optimisation; ``keyframes[-1]`` is the new one. Returns the last loss
     (NaN when the last step was skipped: its loss was not finite)."""
-    optimiser = map_optimiser(static, cfg)
-    new = keyframes[-1]
-    window = keyframes[-1 - cfg.window:-1]
-    loss_value = float("nan")
+    steps = MapSteps(static, keyframes, cfg, generator)
+    loss = None
     for step in range(cfg.iterations):
         if cfg.densify_every and step and step % cfg.densify_every == 0:
-            if densify(static, new.obs, new.T_cw, new.static_pixels, cfg, generator, len(keyframes) - 1):
-                optimiser = map_optimiser(static, cfg)
-        past = replayed(step, len(window), generator)
-        kf = new if past is None else window[past]
-        loss = mapping_loss(static, kf, cfg)
-        if step_if_finite(optimiser, loss, static.colors) and step == cfg.iterations - 1:
-            loss_value = float(loss.detach())
-    return loss_value
+            steps.densify()
+        elif step % CHECK_EVERY == 0:
+            steps.pairs.grow()
+        loss = steps.step(step)
+    return float("nan") if loss is None else float(loss)
 
 
 def map_optimiser(static: StaticMap, cfg: MappingConfig) -> torch.optim.Adam:
@@ -62,8 +97,9 @@ def map_optimiser(static: StaticMap, cfg: MappingConfig) -> torch.optim.Adam:
 
 
 def adam(params: dict[str, Tensor], lrs: dict[str, float]) -> torch.optim.Adam:
-    """Adam over the named parameter tensors, one group (learning rate) per name in ``lrs``."""
-    return torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()])
+    """Fused Adam over the named parameter tensors, one group (learning rate) per name in ``lrs``
+    (fused: it can skip a step on the device, :func:`masked_step`)."""
+    return torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()], fused=True)
 
 
 def replayed(step: int, past: int, generator: torch.Generator) -> int | None:
@@ -74,14 +110,17 @@ def replayed(step: int, past: int, generator: torch.Generator) -> int | None:
     return None
 
 
-def step_if_finite(optimiser: torch.optim.Optimizer, loss: Tensor, colors: Tensor) -> bool:
-    """One optimiser step on ``loss``, then ``colors`` clamped to [0, 1]; a loss that is not
-    finite is skipped (one bad render cannot poison the map). Returns whether the step ran."""
-    if not torch.isfinite(loss):
-        return False
+def masked_step(optimiser: torch.optim.Adam, loss: Tensor, fits: Tensor | None, colors: Tensor) -> Tensor:
+    """One step of a fused Adam (:func:`adam`) on ``loss``, then ``colors`` clamped to [0, 1], all
+    on the device: the step is skipped (parameters, moments and step count unchanged) when the
+    loss is not finite (one bad render cannot poison the map) or ``fits`` ([] bool) says its
+    render lost pairs. Fused Adam skips on its ``found_inf`` flag, the one mixed-precision
+    gradient scaling sets. Returns [] the loss, NaN where the step was skipped."""
+    usable = torch.isfinite(loss) if fits is None else torch.isfinite(loss) & fits
     optimiser.zero_grad()
     loss.backward()
+    optimiser.found_inf = (~usable).to(torch.float32)
     optimiser.step()
     with torch.no_grad():
         colors.clamp_(0.0, 1.0)
-    return True
+    return torch.where(usable, loss.detach(), torch.full_like(loss.detach(), float("nan")))

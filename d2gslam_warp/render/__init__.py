@@ -7,10 +7,11 @@
 import torch
 
 from d2gslam_warp.render._wrapper import DynamicSlice, Rasterize, StaticActivation
+from d2gslam_warp.render.pairs import PairBuffer
 from d2gslam_warp.render.types import Camera, DynamicGaussians, RenderOutput, StaticGaussians, as_background, detached
 
-__all__ = ["Camera", "DynamicGaussians", "RenderOutput", "StaticGaussians", "activate_static", "render", "detached",
-           "slice_dynamic"]
+__all__ = ["Camera", "DynamicGaussians", "PairBuffer", "RenderOutput", "StaticGaussians", "activate_static", "render",
+           "detached", "slice_dynamic"]
 
 
 def check_tensor(name: str, t: torch.Tensor, shape: tuple, device: torch.device) -> None:
@@ -64,7 +65,7 @@ def slice_dynamic(dynamic: DynamicGaussians, time: float,
 
 
 def render(camera: Camera, static: StaticGaussians | None = None, dynamic: DynamicGaussians | None = None,
-           time: float = 0.0, background=(0.0, 0.0, 0.0)) -> RenderOutput:
+           time: float = 0.0, background=(0.0, 0.0, 0.0), pairs: PairBuffer | None = None) -> RenderOutput:
     """Render static and (sliced at ``time``) dynamic Gaussians, sorted together by depth.
 
     Args:
@@ -76,10 +77,13 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
             rotors_left/right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3]), or None.
         time: seconds, the time at which the dynamic Gaussians are sliced.
         background: RGB added with the final transmittance.
+        pairs: the pair capacity shared by a loop's renders (:mod:`d2gslam_warp.render.pairs`):
+            then no pair count is read back, and ``fits`` says whether the render is complete.
 
     Returns:
         RenderOutput with color [H,W,3], depth [H,W] (alpha-weighted, metres) and alpha [H,W],
-        differentiable with respect to every parameter tensor and ``camera.T_cw``.
+        differentiable with respect to every parameter tensor and ``camera.T_cw``; ``fits`` with
+        ``pairs``, else None.
 
     Raises:
         ValueError: a tensor of the wrong shape, dtype or device.
@@ -99,6 +103,6 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
         parts.append((empty, torch.zeros((0, 3, 3), dtype=torch.float32, device=device),
                       torch.zeros((0,), dtype=torch.float32, device=device), empty))
     means, covs, opacities, colors = (torch.cat(group) if len(parts) > 1 else group[0] for group in zip(*parts))
-    color, depth, alpha = Rasterize.apply(means, covs, opacities, colors, camera.T_cw.contiguous(),
-                                          as_background(background, device), camera.intrinsics)
-    return RenderOutput(color=color, depth=depth, alpha=alpha)
+    color, depth, alpha, fits = Rasterize.apply(means, covs, opacities, colors, camera.T_cw.contiguous(),
+                                                as_background(background, device), camera.intrinsics, pairs)
+    return RenderOutput(color=color, depth=depth, alpha=alpha, fits=None if pairs is None else fits)

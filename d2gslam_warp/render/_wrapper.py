@@ -13,6 +13,7 @@ from d2gslam_warp.kernels.camera import PinholeCamera
 from d2gslam_warp.kernels.raster import binning, composite, gaussians, project
 from d2gslam_warp.kernels.raster.constants import TILE_SIZE
 from d2gslam_warp.kernels.raster.tiles import TileGrid
+from d2gslam_warp.render.pairs import PairBuffer
 from d2gslam_warp.warp_interop import array, launch, launch_adjoint, pinhole_camera, torch_stream
 
 
@@ -101,11 +102,12 @@ def composite_inputs(ranges, sorted_ids, means2d, conics, opacities, colors, dep
 
 
 class Rasterize(torch.autograd.Function):
-    """(means [K,3], covs [K,3,3], opacities [K], colors [K,3], T_cw [4,4], background [3], intrinsics)
-    -> (color [H,W,3], depth [H,W], alpha [H,W])."""
+    """(means [K,3], covs [K,3,3], opacities [K], colors [K,3], T_cw [4,4], background [3], intrinsics,
+    pairs) -> (color [H,W,3], depth [H,W], alpha [H,W], fits [] bool: every pair fitted ``pairs``)."""
 
     @staticmethod
-    def forward(ctx, means, covs, opacities, colors, T_cw, background, intrinsics: Intrinsics):
+    def forward(ctx, means, covs, opacities, colors, T_cw, background, intrinsics: Intrinsics,
+                pairs: PairBuffer | None):
         camera, grid = pinhole_camera(intrinsics), tile_grid(intrinsics)
         dev = means.device
         k = means.shape[0]
@@ -123,10 +125,11 @@ class Rasterize(torch.autograd.Function):
         final_T = torch.empty((h, w), **f32)
         last_index = torch.empty((h, w), **i32)
         sorted_ids = torch.zeros((0,), **i32)
+        fits = torch.ones((), dtype=torch.bool, device=dev)
         if k:
             launch(project.project_kernel, k, dev, **project_inputs(means, covs, T_cw, camera),
                    means2d=means2d, conics=conics, depths=depths)
-            sorted_ids = Rasterize._bin(means2d, conics, depths, opacities, ranges, grid)
+            sorted_ids, fits = Rasterize._bin(means2d, conics, depths, opacities, ranges, grid, pairs)
         launch(composite.composite_forward_kernel, tiles * TILE_SIZE * TILE_SIZE, dev,
                **composite_inputs(ranges, sorted_ids, means2d, conics, opacities, colors, depths, background, grid),
                out_color=color.reshape(-1, 3), out_depth=depth.reshape(-1), out_alpha=alpha.reshape(-1),
@@ -134,11 +137,15 @@ class Rasterize(torch.autograd.Function):
         ctx.camera, ctx.grid = camera, grid
         ctx.save_for_backward(means, covs, opacities, colors, T_cw, background, means2d, conics, depths, ranges,
                               sorted_ids, final_T, last_index)
-        return color, depth, alpha
+        ctx.mark_non_differentiable(fits)
+        return color, depth, alpha, fits
 
     @staticmethod
-    def _bin(means2d, conics, depths, opacities, ranges, grid: TileGrid) -> torch.Tensor:
-        """Sorted Gaussian indices of every (tile, depth) key; fills ``ranges``."""
+    def _bin(means2d, conics, depths, opacities, ranges, grid: TileGrid,
+             pairs: PairBuffer | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sorted Gaussian indices of every (tile, depth) key that fits, and [] bool whether all
+        fitted; fills ``ranges``. Without ``pairs`` (or before its first render) the pair count is
+        read back and every pair binned; with it, at most ``pairs.capacity`` (no readback)."""
         dev = means2d.device
         k = means2d.shape[0]
         i32 = dict(dtype=torch.int32, device=dev)
@@ -147,21 +154,28 @@ class Rasterize(torch.autograd.Function):
         launch(project.footprint_kernel, k, dev, means2d=means2d, conics=conics, depths=depths,
                opacities=opacities, grid=grid, tile_rects=rects, tile_counts=counts)
         offsets = torch.cumsum(counts, 0, dtype=torch.int32) - counts
-        total = int(offsets[-1] + counts[-1])
-        if total == 0:
-            return torch.zeros((0,), **i32)
-        keys = torch.empty((2 * total,), dtype=torch.int64, device=dev)
-        values = torch.empty((2 * total,), **i32)
+        total = offsets[-1] + counts[-1]
+        tiles = grid.tiles_x * grid.tiles_y
+        if pairs is not None and pairs.capacity:
+            capacity, fits = pairs.capacity, pairs.record(total)
+        else:
+            capacity, fits = int(total), torch.ones((), dtype=torch.bool, device=dev)
+            if pairs is not None:
+                pairs.sized(capacity)
+        if capacity == 0:
+            return torch.zeros((0,), **i32), fits
+        keys = torch.full((2 * capacity,), tiles << 32, dtype=torch.int64, device=dev)
+        values = torch.empty((2 * capacity,), **i32)
         launch(binning.emit_keys_kernel, k, dev, tile_rects=rects, offsets=offsets,
-               depth_bits=depths.view(torch.int32), tiles_x=grid.tiles_x, keys=keys, values=values)
-        tile_bits = max(1, int(grid.tiles_x * grid.tiles_y - 1).bit_length())
+               depth_bits=depths.view(torch.int32), tiles_x=grid.tiles_x, capacity=capacity, keys=keys,
+               values=values)
         with torch_stream(dev):
-            wp.utils.radix_sort_pairs(array(keys), array(values), total, end_bit=32 + tile_bits)
-        launch(binning.tile_ranges_kernel, total, dev, keys=keys, total=total, ranges=ranges)
-        return values[:total]
+            wp.utils.radix_sort_pairs(array(keys), array(values), capacity, end_bit=32 + tiles.bit_length())
+        launch(binning.tile_ranges_kernel, capacity, dev, keys=keys, count=capacity, tiles=tiles, ranges=ranges)
+        return values[:capacity], fits
 
     @staticmethod
-    def backward(ctx, grad_color, grad_depth, grad_alpha):
+    def backward(ctx, grad_color, grad_depth, grad_alpha, _grad_fits):
         (means, covs, opacities, colors, T_cw, background, means2d, conics, depths, ranges, sorted_ids, final_T,
          last_index) = ctx.saved_tensors
         grid = ctx.grid
@@ -186,4 +200,4 @@ class Rasterize(torch.autograd.Function):
         grad_opacities = grads[:, 5]
         grad_colors = grads[:, 6:9]
         grad_background = (grad_color * final_T[..., None]).sum(dim=(0, 1))
-        return grad_means, grad_covs, grad_opacities, grad_colors, grad_T, grad_background, None
+        return grad_means, grad_covs, grad_opacities, grad_colors, grad_T, grad_background, None, None

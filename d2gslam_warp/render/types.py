@@ -114,11 +114,14 @@ class RenderOutput:
         color: [H, W, 3] composited RGB including the background.
         depth: [H, W] alpha-weighted depth, metres (sum of alpha_i T_i depth_i).
         alpha: [H, W] accumulated opacity 1 - T.
+        fits: [] bool on the device, whether every (tile, Gaussian) pair fitted the render's
+            :class:`~d2gslam_warp.render.pairs.PairBuffer` (None: rendered without one, always complete).
     """
 
     color: Tensor
     depth: Tensor
     alpha: Tensor
+    fits: Tensor | None = None
 
     def expected_depth(self) -> Tensor:
         """[H, W] depth of the visible surface, metres (see :func:`expected_depth`)."""
@@ -137,5 +140,15 @@ def detached(gaussians: StaticGaussians | DynamicGaussians) -> StaticGaussians |
 
 
 def as_background(background, device: torch.device) -> Tensor:
-    """[3] float32 background colour on ``device`` from a sequence or tensor."""
-    return torch.as_tensor(background, dtype=torch.float32, device=device).reshape(3)
+    """[3] float32 background colour on ``device`` from a sequence of three numbers or a tensor;
+    the numbers are written on the device (no host-to-device copy, which would sync)."""
+    if isinstance(background, Tensor):
+        return background.to(device=device, dtype=torch.float32).reshape(3)
+    values = [float(c) for c in background]
+    if len(values) != 3:
+        raise ValueError(f"background: expected three numbers (RGB), got {len(values)}")
+    out = torch.full((3,), values[0], dtype=torch.float32, device=device)
+    for i, value in enumerate(values[1:], start=1):
+        if value != values[0]:
+            out[i] = value
+    return out

@@ -1,5 +1,9 @@
 """Dynamic map expansion and retrospective optimisation on tiny rendered scenes with exact truth."""
 
+import math
+from dataclasses import replace
+
+import pytest
 import torch
 from dynamic_scene import T_CW, observe, patch, wall
 
@@ -7,7 +11,7 @@ from d2gslam_warp.config import DynamicConfig, MappingConfig, TrackingConfig
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
-from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, frame_view, optimise_dynamic
+from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, DynamicSteps, frame_view, optimise_dynamic
 from d2gslam_warp.mapping.dynamic_stage import DynamicMappingStage
 from d2gslam_warp.render import render
 
@@ -160,3 +164,40 @@ def test_a_cropped_view_renders_the_window_of_the_whole_image():
     torch.testing.assert_close(part.depth, whole.depth[y0:y0 + h, x0:x0 + w], atol=1e-3, rtol=0)
     assert torch.equal(view.rgb, obs.rgb[y0:y0 + h, x0:x0 + w])
     assert frame_view(frame, -1).rgb is obs.rgb
+
+
+@pytest.mark.cuda
+def test_optimisation_steps_run_without_a_host_sync():
+    """On CUDA, after the first two steps (which size the pair buffers of the hybrid render and of
+    the motion term), eight steps of the retrospective optimisation over a three-frame buffer run
+    with torch's sync debug mode set to raise on any host synchronisation, and every one of them
+    runs (finite terms); ``.item()`` under the same mode raises, so the mode is on."""
+    device = torch.device("cuda:0")
+    background = wall()
+    cfg = DynamicConfig(iterations=0)
+    dynamic, buffer, generator = DynamicMap("cpu"), [], torch.Generator().manual_seed(0)
+    for i in range(3):
+        t = i / 15.0
+        obs, mask = observe(i, t, background, patch(torch.tensor([0.1 + 0.02 * i, 0.0, 1.5])))
+        expand_dynamic(background, dynamic, obs, T_CW, mask, t, cfg, MappingConfig(), generator)
+        buffer.append(DynamicFrame(replace(obs, rgb=obs.rgb.to(device), depth=obs.depth.to(device)),
+                                   T_CW.to(device), mask.to(device), t))
+    static, moving = StaticMap(device), DynamicMap(device)
+    static.load_state_dict({k: v.to(device) for k, v in background.state_dict().items()})
+    moving.load_state_dict({k: v.to(device) for k, v in dynamic.state_dict().items()})
+    steps = DynamicSteps(static, moving, buffer, replace(cfg, iterations=10), 0.2, generator)
+    try:
+        steps.step(0)
+        steps.step(1)
+        torch.cuda.synchronize()
+        torch.cuda.set_sync_debug_mode("error")
+        try:
+            for step in range(2, 10):
+                steps.step(step)
+            with pytest.raises(RuntimeError):
+                steps.last.total().item()
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
+    finally:
+        steps.close()
+    assert math.isfinite(float(steps.last.total()))

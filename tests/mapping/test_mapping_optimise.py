@@ -1,5 +1,7 @@
 """Keyframe optimisation improves the renders of the keyframes it optimises."""
 
+import math
+
 import pytest
 import torch
 from conftest import DEVICES
@@ -13,7 +15,7 @@ from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.mapping.expansion import add_pixels
 from d2gslam_warp.mapping.keyframes import Keyframe
-from d2gslam_warp.mapping.optimise import optimise_map
+from d2gslam_warp.mapping.optimise import MapSteps, optimise_map
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 
@@ -64,3 +66,30 @@ def test_densification_fits_texture_finer_than_the_seeding():
                          float(psnr(color, obs.rgb, mask=~stripes & valid)))
     assert scores[20][0] > scores[0][0] + 5.0, scores
     assert scores[20][1] > scores[0][1] - 1.0, scores
+
+
+@pytest.mark.cuda
+def test_optimisation_steps_run_without_a_host_sync(static_synthetic):
+    """On CUDA, after the first step (which sizes the renders' pair buffer), nine steps of the
+    keyframe optimisation run with torch's sync debug mode set to raise on any host
+    synchronisation, and lower the loss; ``.item()`` under the same mode raises, so the mode is on
+    and the check can fail."""
+    device = "cuda:0"
+    sequence = open_tum_sequence(static_synthetic)
+    obs = Observation.from_frame(sequence[0], sequence.intrinsics, device)
+    static = StaticMap(device)
+    generator = torch.Generator().manual_seed(0)
+    config = load_config(None, ["mapping.window=0"])
+    add_pixels(static, obs, torch.eye(4, device=device), obs.depth > 0, 2, config.mapping.initial_opacity, generator)
+    steps = MapSteps(static, [Keyframe(obs.index, obs, torch.eye(4, device=device))], config.mapping, generator)
+    first = float(steps.step(0))
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        for step in range(1, 10):
+            loss = steps.step(step)
+        with pytest.raises(RuntimeError):
+            loss.item()
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert math.isfinite(first) and float(loss) < first
