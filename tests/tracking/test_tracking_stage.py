@@ -49,8 +49,9 @@ def test_a_corrupted_frame_fails_and_the_next_frames_track_again(static_syntheti
     The Adam tracker aligns to the map's render, and the map lacks what the failed frame would
     have added; how far the frames after the failure land from the clean run's depends on the
     last bits of the map (at most 1.4, 2.0 and 4.6 cm for three variants of the mapping
-    optimiser's arithmetic on the CPU, 3.5 cm on CUDA), and shrinks frame by frame to 0.3-1.3 cm
-    at the sixth: for it the bounds are checked at the last frame, where the run has re-anchored."""
+    optimiser's arithmetic on the CPU, 3.5-6.7 cm in three runs on CUDA), and shrinks frame by
+    frame to 0.3-1.3 cm (CPU) and 0.6-1.9 cm (CUDA) at the sixth: for it the bounds are checked at
+    the last frame, where the run has re-anchored."""
     sequence = open_tum_sequence(static_synthetic)
     clean_stats, clean = run(sequence, settings, device, False)
     stats, positions = run(sequence, settings, device, True)
