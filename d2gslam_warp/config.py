@@ -277,6 +277,10 @@ class SeparationConfig:
                         "(pixels at 640x480; scaled with the image width): a margin for the mixed pixels, in "
                         "depth and colour, along a mover's outline. The mask itself (written, scored, mapped "
                         "into the dynamic map) is not grown.", 1)
+    open_radius: int = doc("The motion mask is opened (eroded, then grown back) by a square of this radius "
+                           "(pixels at 640x480; scaled with the image size, 0 below about 320x240): lines "
+                           "narrower than the square, which depth discontinuities leave, are not movers. 0: off.",
+                           2)
     segmenter: Literal["geometric", "yolox_selfie", "yolo_world_sam"] = doc(
         "Turns prompts into object masks: 'geometric' (weight-free depth-continuity refiner), 'yolox_selfie' "
         "(YOLOX-nano boxes + MediaPipe selfie person masks, geometric refiner for points and other boxes) or "
@@ -516,7 +520,7 @@ def validate_optimisation(config: Config) -> None:
         ("mapping", ("initial_opacity",), lambda v: 0 < v < 1, "must be in (0, 1)"),
         ("mapping", ("prune_scale",), lambda v: v > 0, "must be positive"),
         ("separation", ("geometric_threshold", "min_area", "coarse_threshold", "front_margin",
-                        "agree_margin", "dilation", "carry_area"),
+                        "agree_margin", "dilation", "open_radius", "carry_area"),
          lambda v: v >= 0, "must be >= 0"),
         ("separation", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("separation", ("hold_frames", "baseline_frames"), lambda v: v >= 0, "must be >= 0"),

@@ -33,7 +33,7 @@ from d2gslam_warp.separation.evidence import (
     seen_behind,
     seen_past,
 )
-from d2gslam_warp.separation.morphology import dilate
+from d2gslam_warp.separation.morphology import dilate, opened
 from d2gslam_warp.separation.prompts import boxes_touching, large_regions, point_prompts, regions_touching
 from d2gslam_warp.separation.refine import carried_regions
 from d2gslam_warp.separation.residuals import geometric_residual, prediction_residual
@@ -235,7 +235,7 @@ def motion_mask(obs: Observation, previous: Observation, T_pc: Tensor, render_st
         seeds = confirmed | kept | evidence.evident(cfg.evidence_share, min_area)
         refined = segmenter.segment(Prompts(obs.rgb, obs.depth, points, boxes, seeds, evidence))
         refined = evidence.test(refined, cfg.evidence_share)
-        moving = kept | refined
+        moving = opened(kept | refined, length_at_resolution(cfg.open_radius, k.width, k.height))
         age = torch.where(moving, 0, UNMASKED).to(torch.uint8)
         seen = moving.to(torch.uint8)
     if held is not None:

@@ -2,7 +2,7 @@
 
 import torch
 
-from d2gslam_warp.separation.morphology import dilate, eroded
+from d2gslam_warp.separation.morphology import dilate, eroded, opened
 
 
 def test_dilate():
@@ -29,3 +29,16 @@ def test_eroded_keeps_pixels_whose_neighbourhood_is_in_the_mask():
     expected = torch.zeros_like(mask)
     expected[0:2, 0:2] = True
     assert torch.equal(eroded(corner, 1), expected)
+
+
+def test_opening_removes_thin_lines_and_keeps_blobs():
+    """A line 3 pixels wide goes with a 5 x 5 square (radius 2) and stays with a 3 x 3 one; a
+    6 x 7 block comes back whole from either; radius 0 changes nothing."""
+    mask = torch.zeros(20, 30, dtype=torch.bool)
+    mask[2:5, 3:27] = True  # the line
+    mask[10:16, 8:15] = True  # the block
+    block = torch.zeros_like(mask)
+    block[10:16, 8:15] = True
+    assert torch.equal(opened(mask, 2), block)
+    assert torch.equal(opened(mask, 1), mask)
+    assert torch.equal(opened(mask, 0), mask)
