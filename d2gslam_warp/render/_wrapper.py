@@ -124,12 +124,12 @@ class Rasterize(torch.autograd.Function):
         alpha = torch.empty((h, w), **f32)
         final_T = torch.empty((h, w), **f32)
         last_index = torch.empty((h, w), **i32)
-        sorted_ids = torch.zeros((0,), **i32)
-        fits = torch.ones((), dtype=torch.bool, device=dev)
         if k:
             launch(project.project_kernel, k, dev, **project_inputs(means, covs, T_cw, camera),
                    means2d=means2d, conics=conics, depths=depths)
             sorted_ids, fits = Rasterize._bin(means2d, conics, depths, opacities, ranges, grid, pairs)
+        else:
+            sorted_ids, fits = torch.zeros((0,), **i32), torch.ones((), dtype=torch.bool, device=dev)
         launch(composite.composite_forward_kernel, tiles * TILE_SIZE * TILE_SIZE, dev,
                **composite_inputs(ranges, sorted_ids, means2d, conics, opacities, colors, depths, background, grid),
                out_color=color.reshape(-1, 3), out_depth=depth.reshape(-1), out_alpha=alpha.reshape(-1),
@@ -156,7 +156,8 @@ class Rasterize(torch.autograd.Function):
         offsets = torch.cumsum(counts, 0, dtype=torch.int32) - counts
         total = offsets[-1] + counts[-1]
         tiles = grid.tiles_x * grid.tiles_y
-        if pairs is not None and pairs.capacity:
+        padded = pairs is not None and pairs.capacity > 0
+        if padded:
             capacity, fits = pairs.capacity, pairs.record(total)
         else:
             capacity, fits = int(total), torch.ones((), dtype=torch.bool, device=dev)
@@ -164,7 +165,9 @@ class Rasterize(torch.autograd.Function):
                 pairs.sized(capacity)
         if capacity == 0:
             return torch.zeros((0,), **i32), fits
-        keys = torch.full((2 * capacity,), tiles << 32, dtype=torch.int64, device=dev)
+        keys = torch.empty((2 * capacity,), dtype=torch.int64, device=dev)  # the second half is the sort's scratch
+        if padded:
+            keys[:capacity].fill_(tiles << 32)  # the sentinel, where fewer pairs than capacity are emitted
         values = torch.empty((2 * capacity,), **i32)
         launch(binning.emit_keys_kernel, k, dev, tile_rects=rects, offsets=offsets,
                depth_bits=depths.view(torch.int32), tiles_x=grid.tiles_x, capacity=capacity, keys=keys,
