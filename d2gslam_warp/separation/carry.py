@@ -13,6 +13,8 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.geometry.camera import Intrinsics, back_project
+from d2gslam_warp.kernels import agreement
+from d2gslam_warp.warp_interop import launch
 
 
 @dataclass
@@ -40,18 +42,12 @@ class Lookup:
         """[H, W] bool the pixels of ``where`` [H, W] bool landing within ``margin`` metres, along
         the other camera's axis, of its depth ``depth_prev`` [H, W] (metres, 0 = none) somewhere
         within ``reach`` pixels of where they land: the other frame saw the same point, as far as
-        depth and registration tell (not what stood in front of it or behind it then). Only the
-        pixels of ``where`` are compared (a mover's, a small share of the image)."""
-        height, width = depth_prev.shape
-        at = (where & self.inside).nonzero(as_tuple=True)
-        v, u, z = self.v[at], self.u[at], self.z[at]
-        agree = torch.zeros_like(z, dtype=torch.bool)
-        for dv in range(-reach, reach + 1):
-            for du in range(-reach, reach + 1):
-                there = depth_prev[(v + dv).clamp(0, height - 1), (u + du).clamp(0, width - 1)]
-                agree |= (there > 0) & ((z - there).abs() <= margin)
-        agreeing = torch.zeros_like(where)
-        agreeing[at] = agree
+        depth and registration tell (not what stood in front of it or behind it then); the window
+        is clamped into the other image. One Warp launch (``kernels/agreement.py``)."""
+        agreeing = torch.empty_like(where)
+        launch(agreement.agree_at_landing_kernel, where.shape, where.device, where=where.contiguous(),
+               inside=self.inside.contiguous(), v=self.v.contiguous(), u=self.u.contiguous(), z=self.z.contiguous(),
+               reference=depth_prev.contiguous(), margin=float(margin), reach=int(reach), agree=agreeing)
         return agreeing
 
 

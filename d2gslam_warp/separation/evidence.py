@@ -38,12 +38,14 @@ from torch import Tensor
 
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.kernels import agreement
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.resolution import length_at_resolution
 from d2gslam_warp.separation.carry import Lookup, lookup
 from d2gslam_warp.separation.components import Components, connected_components, covered_components
 from d2gslam_warp.separation.morphology import dilate, eroded
+from d2gslam_warp.warp_interop import launch
 
 
 def shares(hits: Tensor, known: Tensor) -> Tensor:
@@ -134,15 +136,11 @@ def agrees_with(depth: Tensor, expected: Tensor, margin: float, reach: int) -> T
     """[H, W] bool pixels with observed depth ``depth`` [H, W] (metres, 0 = none) within ``margin``
     metres of the static map's ``expected`` depth [H, W] (``map_depth``) somewhere within ``reach``
     pixels where it covers: a static surface misregistered by that much still agrees along its
-    edges."""
-    height, width = depth.shape
-    padded = F.pad(expected[None, None], (reach, reach, reach, reach))[0, 0]
-    agree = torch.zeros_like(depth, dtype=torch.bool)
-    for dy in range(2 * reach + 1):
-        for dx in range(2 * reach + 1):
-            around = padded[dy:dy + height, dx:dx + width]
-            agree |= (around > 0) & ((depth - around).abs() <= margin)
-    return agree & (depth > 0)
+    edges. One Warp launch (``kernels/agreement.py``)."""
+    agree = torch.empty_like(depth, dtype=torch.bool)
+    launch(agreement.agree_kernel, depth.shape, depth.device, depth=depth.contiguous(), reference=expected.contiguous(),
+           margin=float(margin), reach=int(reach), agree=agree)
+    return agree
 
 
 def in_blocks(mask: Tensor, reach: int) -> Tensor:

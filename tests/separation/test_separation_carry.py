@@ -60,3 +60,38 @@ def test_carry_matches_a_per_pixel_reference_under_a_random_pose(device):
     reference = carry_reference(depth.numpy(), prev.numpy(), T_pc.double().numpy())
     assert (carried != reference).mean() < 1e-3  # float32 rounding may flip a pixel on a half-pixel boundary
     assert reference.sum() > 500
+
+
+def agreeing_reference(where, inside, v, u, z, depth_prev, margin, reach):
+    """Pixel by pixel (float32): a pixel of ``where`` that lands inside agrees when some valid
+    depth of ``depth_prev`` in the window around where it lands, clamped into the image, lies
+    within ``margin`` of its depth."""
+    height, width = depth_prev.shape
+    out = np.zeros_like(where)
+    for y, x in zip(*np.nonzero(where & inside)):
+        for dv in range(-reach, reach + 1):
+            for du in range(-reach, reach + 1):
+                there = depth_prev[min(max(v[y, x] + dv, 0), height - 1), min(max(u[y, x] + du, 0), width - 1)]
+                if there > 0 and abs(z[y, x] - there) <= np.float32(margin):
+                    out[y, x] = True
+    return out
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("reach", [1, 3])
+def test_agreeing_matches_a_per_pixel_reference(device, reach):
+    """Agreement within the window around the landing pixel, on a rough surface where about half of
+    the compared pixels agree, with holes in the other frame's depth and pixels landing off it."""
+    g = torch.Generator().manual_seed(5)
+    depth = 1.0 + 0.3 * torch.rand(48, 64, generator=g)
+    depth_prev = 1.0 + 0.3 * torch.rand(48, 64, generator=g)
+    depth_prev[torch.rand(48, 64, generator=g) < 0.2] = 0.0
+    where = torch.rand(48, 64, generator=g) < 0.4
+    T_pc = se3_exp(torch.tensor([0.08, -0.02, 0.03, 0.01, 0.04, -0.02], dtype=torch.float64)).float()
+    landing = lookup(depth.to(device), T_pc.to(device), K)
+    agree = landing.agreeing(where.to(device), depth_prev.to(device), 0.01, reach).cpu().numpy()
+    arrays = [t.cpu().numpy() for t in (landing.inside, landing.v, landing.u, landing.z)]
+    reference = agreeing_reference(where.numpy(), *arrays, depth_prev.numpy(), 0.01, reach)
+    assert np.array_equal(agree, reference)
+    compared = (where.numpy() & arrays[0]).sum()
+    assert 0.2 * compared < reference.sum() < 0.95 * compared and (~arrays[0]).sum() > 50
