@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from d2gslam_warp.geometry.camera import Intrinsics, back_project
+from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.kernels import agreement
-from d2gslam_warp.warp_interop import launch
+from d2gslam_warp.kernels import lookup as lookup_kernel
+from d2gslam_warp.warp_interop import launch, pinhole_camera
 
 
 @dataclass
@@ -54,7 +55,7 @@ class Lookup:
 def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
     """Back-project every current pixel with its depth, move it into the other camera and round
     its projection (backward lookup, so every current pixel gets an answer and a carried image has
-    no splatting holes).
+    no splatting holes); one Warp launch (``kernels/lookup.py``).
 
     Args:
         depth: [H, W] float32 current depth, metres, 0 = none.
@@ -62,15 +63,10 @@ def lookup(depth: Tensor, T_pc: Tensor, intrinsics: Intrinsics) -> Lookup:
             frame's, or a later frame's when masks are revised backwards).
         intrinsics: the camera of both frames.
     """
-    k = intrinsics
-    height, width = depth.shape
-    x_c = back_project(depth, k)
-    T = T_pc.detach().to(depth.device, torch.float32)
-    x_p = x_c @ T[:3, :3].T + T[:3, 3]
-    z = x_p[..., 2]
-    ahead = (depth > 0) & (z > 1e-6)
-    z_safe = torch.where(ahead, z, torch.ones_like(z))
-    up = torch.round(k.fx * x_p[..., 0] / z_safe + k.cx).long()
-    vp = torch.round(k.fy * x_p[..., 1] / z_safe + k.cy).long()
-    inside = ahead & (up >= 0) & (up < width) & (vp >= 0) & (vp < height)
-    return Lookup(vp.clamp(0, height - 1), up.clamp(0, width - 1), inside, z)
+    rows = torch.empty(depth.shape, dtype=torch.int64, device=depth.device)
+    columns, inside = torch.empty_like(rows), torch.empty(depth.shape, dtype=torch.bool, device=depth.device)
+    z = torch.empty_like(depth)
+    launch(lookup_kernel.lookup_kernel, depth.shape, depth.device, depth=depth.contiguous(),
+           T_oc=T_pc.detach().to(depth.device, torch.float32).reshape(1, 4, 4).contiguous(),
+           camera=pinhole_camera(intrinsics), rows=rows, columns=columns, inside=inside, z=z)
+    return Lookup(rows, columns, inside, z)
