@@ -23,7 +23,10 @@ again when the optimisation loops stopped reading back from the device (fused Ad
 step on the device, the SSIM's five moments filtered in one pass, the spatial term's neighbour
 sum gathered with ``index_select``): trajectories and masks unchanged, map sizes and render
 scores changed in the last digits (the synthetic mover run: 3695 -> 3700 static Gaussians,
-whole-image PSNR 22.31 -> 22.38 dB).
+whole-image PSNR 22.31 -> 22.38 dB), and again when the tracker's depth levels (halved depths,
+points and normals) became Warp kernels: their float32 arithmetic rounds differently from the
+torch ops', which moved the trajectories by at most 0.04 mm with the masks unchanged (the
+synthetic mover run: 3700 -> 3696 static Gaussians, ATE 0.1678 -> 0.1675 cm).
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

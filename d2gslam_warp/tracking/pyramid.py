@@ -14,7 +14,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from d2gslam_warp.geometry.camera import Intrinsics, back_project
+from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.kernels import depth_levels
+from d2gslam_warp.warp_interop import launch, pinhole_camera
 
 DEPTH_SPREAD = 0.05
 """A coarse depth is left out where its four depths spread by more than this share of their mean."""
@@ -93,15 +95,12 @@ def halve_intensity(image: Tensor, w: int, h: int) -> Tensor:
 
 
 def halve_depth(depth: Tensor, w: int, h: int) -> Tensor:
-    """[h, w] masked 2x2 means of ``depth`` [H, W] metres (module docstring)."""
-    blocks = _blocks(depth, w, h)
-    valid = blocks > 0
-    count = valid.sum(dim=-1)
-    mean = blocks.sum(dim=-1) / count.clamp(min=1)
-    high = torch.where(valid, blocks, torch.zeros_like(blocks)).amax(dim=-1)
-    low = torch.where(valid, blocks, torch.full_like(blocks, float("inf"))).amin(dim=-1)
-    keep = (count > 0) & (high - low <= DEPTH_SPREAD * mean)
-    return torch.where(keep, mean, torch.zeros_like(mean))
+    """[h, w] masked 2x2 means of ``depth`` [H, W] metres (module docstring); one Warp launch
+    (``kernels/depth_levels.py``)."""
+    halved = torch.empty((h, w), dtype=torch.float32, device=depth.device)
+    launch(depth_levels.halve_depth_kernel, (h, w), depth.device, depth=depth.contiguous(), spread=DEPTH_SPREAD,
+           halved=halved)
+    return halved
 
 
 def halve_usable(usable: Tensor, w: int, h: int) -> Tensor:
@@ -109,22 +108,15 @@ def halve_usable(usable: Tensor, w: int, h: int) -> Tensor:
     return _blocks(usable, w, h).all(dim=-1)
 
 
-def normals_of(points: Tensor) -> Tensor:
-    """[h, w, 3] unit normals from central differences of ``points`` [h, w, 3], facing the camera;
-    zero on the border, without depth, or across a depth edge (``NORMAL_SPREAD``)."""
-    z = points[..., 2]
-    normals = torch.zeros_like(points)
-    du = points[1:-1, 2:] - points[1:-1, :-2]
-    dv = points[2:, 1:-1] - points[:-2, 1:-1]
-    n = torch.cross(du, dv, dim=-1)
-    n = n / n.norm(dim=-1, keepdim=True).clamp(min=1e-12)
-    centre = z[1:-1, 1:-1]
-    near = torch.stack([z[1:-1, 2:], z[1:-1, :-2], z[2:, 1:-1], z[:-2, 1:-1]], dim=-1)
-    ok = (centre > 0) & (near > 0).all(dim=-1) & ((near - centre[..., None]).abs() <= NORMAL_SPREAD * centre[..., None]
-                                                  ).all(dim=-1)
-    facing = torch.where((n * points[1:-1, 1:-1]).sum(dim=-1, keepdim=True) > 0, -n, n)
-    normals[1:-1, 1:-1] = torch.where(ok[..., None], facing, torch.zeros_like(facing))
-    return normals
+def points_and_normals(depth: Tensor, camera: Intrinsics) -> tuple[Tensor, Tensor]:
+    """[h, w, 3] camera-frame points of ``depth`` [h, w] (metres, 0 = none; zero there) and [h, w, 3]
+    their unit normals from central differences, facing the camera; zero on the border, without
+    depth, or across a depth edge (``NORMAL_SPREAD``). One Warp launch (``kernels/depth_levels.py``)."""
+    points = torch.empty((*depth.shape, 3), dtype=torch.float32, device=depth.device)
+    normals = torch.empty_like(points)
+    launch(depth_levels.points_normals_kernel, depth.shape, depth.device, depth=depth.contiguous(),
+           camera=pinhole_camera(camera), spread=NORMAL_SPREAD, points=points, normals=normals)
+    return points, normals
 
 
 def moving_pyramid(rgb: Tensor, usable: Tensor | None, intrinsics: Intrinsics,
@@ -152,8 +144,7 @@ def surface_pyramid(depth: Tensor, usable: Tensor | None, intrinsics: Intrinsics
         if i:
             depth = halve_depth(depth, w, h)
         camera = intrinsics.resized(w, h)
-        points = back_project(depth, camera)
-        levels.append(Surface(points.contiguous(), normals_of(points).contiguous(), camera))
+        levels.append(Surface(*points_and_normals(depth, camera), camera))
     return levels
 
 
