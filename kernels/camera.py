@@ -22,3 +22,9 @@ class PinholeCamera:
     width: float
     height: float
     near: float
+
+
+@wp.func
+def back_project(camera: PinholeCamera, u: float, v: float, depth: float) -> wp.vec3:
+    """The camera-frame point, metres, of pixel (column ``u``, row ``v``) at ``depth`` metres."""
+    return wp.vec3((u - camera.cx) / camera.fx * depth, (v - camera.cy) / camera.fy * depth, depth)

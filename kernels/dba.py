@@ -27,7 +27,7 @@ lower the cost by pushing hard pixels out of view.
 
 import warp as wp
 
-from .camera import PinholeCamera
+from .camera import PinholeCamera, back_project
 
 BLOCK = 12
 """Parameters of one edge: the twist of its source keyframe, then that of its target."""
@@ -79,7 +79,7 @@ def residual_kernel(
     e = edge[p]
     uv = pixels[p]
     z = depth[p]
-    x_i = wp.vec3((uv[0] - cx) / fx * z, (uv[1] - cy) / fy * z, z)
+    x_i = back_project(camera, uv[0], uv[1], z)
     x_w = perturb_left(wp.transform_point(T_wc_src[e], x_i), xi_src[p])
     x_j = wp.transform_point(T_cw_dst[e], unperturb_left(x_w, xi_dst[p]))
     if x_j[2] > MIN_DEPTH and z > 0.0:

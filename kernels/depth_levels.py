@@ -10,14 +10,13 @@ four neighbours are not all within ``spread`` of its depth get none (zero).
 
 import warp as wp
 
-from .camera import PinholeCamera
+from .camera import PinholeCamera, back_project
 
 
 @wp.func
 def point_at(depth: wp.array2d(dtype=wp.float32), camera: PinholeCamera, y: int, x: int) -> wp.vec3:
     """The back-projection of pixel (row ``y``, column ``x``) with its depth, metres."""
-    d = depth[y, x]
-    return wp.vec3((float(x) - camera.cx) / camera.fx * d, (float(y) - camera.cy) / camera.fy * d, d)
+    return back_project(camera, float(x), float(y), depth[y, x])
 
 
 @wp.func

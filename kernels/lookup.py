@@ -8,7 +8,7 @@ read from a device array, so nothing is copied to the host.
 
 import warp as wp
 
-from .camera import PinholeCamera
+from .camera import PinholeCamera, back_project
 
 
 @wp.kernel(enable_backward=False)
@@ -23,8 +23,7 @@ def lookup_kernel(
 ):
     y, x = wp.tid()
     d = depth[y, x]
-    p = wp.transform_point(T_oc[0], wp.vec3((float(x) - camera.cx) / camera.fx * d,
-                                            (float(y) - camera.cy) / camera.fy * d, d))
+    p = wp.transform_point(T_oc[0], back_project(camera, float(x), float(y), d))
     ahead = d > 0.0 and p[2] > 1e-6
     z_safe = float(1.0)
     if ahead:

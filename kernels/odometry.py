@@ -32,7 +32,7 @@ Gauss-Newton step from the best, so a whole iteration runs on the device with no
 
 import warp as wp
 
-from .camera import PinholeCamera
+from .camera import PinholeCamera, back_project
 
 STATISTICS = 4
 """Per partial sum: robust cost, pixels used, sum of |r_c| (intensity), sum of |s_z - v_z| (metres, at most
@@ -122,7 +122,7 @@ def normal_equations_kernel(
         d = ref_depth[row, col]
         if d <= 0.0:
             continue
-        p = wp.vec3((float(col) - camera.cx) / camera.fx * d, (float(row) - camera.cy) / camera.fy * d, d)
+        p = back_project(camera, float(col), float(row), d)
         q = wp.transform_point(T, p)
         if q[2] <= camera.near:
             continue

@@ -23,7 +23,7 @@ The paper's R_p is the magnitude.
 
 import warp as wp
 
-from .camera import PinholeCamera
+from .camera import PinholeCamera, back_project
 
 
 @wp.kernel(enable_backward=False)
@@ -45,7 +45,7 @@ def geometric_residual_kernel(
     z = depth[y, x]
     if not (z > 0.0):
         return
-    p_c = wp.vec3((float(x) - cx) / fx * z, (float(y) - cy) / fy * z, z)
+    p_c = back_project(camera, float(x), float(y), z)
     p_p = wp.transform_point(T_pc, p_c)
     if not (p_p[2] > 0.0):
         return
