@@ -171,6 +171,8 @@ def motion_term(dynamic: DynamicMap, nxt: FrameView, pairs: PairBuffer | None = 
     moving = nxt.moving.unsqueeze(-1)
     count = nxt.moving.sum().clamp(min=1) * 3
     return torch.where(moving, (out.color - nxt.rgb).abs(), torch.zeros_like(out.color)).sum() / count, out.fits
+
+
 def velocity_neighbours(dynamic: DynamicMap, time: float, cfg: DynamicConfig) -> Neighbours:
     """The ``spatial_neighbours`` nearest dynamic Gaussians of each, by their positions at ``time``."""
     with torch.no_grad():
