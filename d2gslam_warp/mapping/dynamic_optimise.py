@@ -41,6 +41,7 @@ from torch import Tensor
 from torch.utils.hooks import RemovableHandle
 
 from d2gslam_warp.config import DynamicConfig
+from d2gslam_warp.cuda_graph import StepGraph
 from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
@@ -81,14 +82,15 @@ class FrameView:
         rgb: [h, w, 3] float32 the frame's colour in the window, [0, 1].
         depth: [h, w] float32 its depth, metres (0: invalid).
         moving: [h, w] bool its motion mask.
-        time: the frame's time, seconds since the first frame.
+        time: the frame's time, seconds since the first frame (a [1] tensor in the fixed views a
+            CUDA graph reads).
     """
 
     camera: Camera
     rgb: Tensor
     depth: Tensor
     moving: Tensor
-    time: float
+    time: float | Tensor
 
 
 def _grown(lo: int, hi: int, margin: int, size: int) -> tuple[int, int]:
@@ -128,14 +130,12 @@ class LossTerms:
     def total(self) -> Tensor:
         return self.color + self.depth + self.spatial + self.motion
 
-    def kept(self, keep: Tensor, other: "LossTerms | None") -> "LossTerms":
-        """These terms (detached) where ``keep`` ([] bool) holds, else ``other``'s (NaN without)."""
-        def pick(new: Tensor, old: Tensor | None) -> Tensor:
-            old = torch.full_like(new, float("nan")) if old is None else old
-            return torch.where(keep, new.detach(), old)
-
-        return LossTerms(*(pick(getattr(self, name), None if other is None else getattr(other, name))
-                           for name in ("color", "depth", "spatial", "motion")))
+    def keep_into(self, keep: Tensor, last: "LossTerms") -> None:
+        """Where ``keep`` ([] bool) holds, write these terms (detached) into ``last``'s tensors, in
+        place (a replayed CUDA graph updates them too)."""
+        for name in ("color", "depth", "spatial", "motion"):
+            old = getattr(last, name)
+            torch.where(keep, getattr(self, name).detach(), old, out=old)
 
 
 def hybrid_terms(static: StaticGaussians, dynamic: DynamicMap, view: FrameView, cfg: DynamicConfig,
@@ -203,18 +203,42 @@ def both(a: Tensor | None, b: Tensor | None) -> Tensor | None:
     return b if a is None else a if b is None else a & b
 
 
+def fixed_view(like: FrameView) -> FrameView:
+    """A view of fixed tensors shaped like ``like`` (its time a [1] tensor): what a captured step
+    reads, each step's view copied in with :func:`load_view`."""
+    camera = Camera(torch.empty_like(like.camera.T_cw), like.camera.intrinsics)
+    time = torch.zeros((1,), dtype=torch.float32, device=like.rgb.device)
+    return FrameView(camera, torch.empty_like(like.rgb), torch.empty_like(like.depth), torch.empty_like(like.moving),
+                     time)
+
+
+def load_view(fixed: FrameView, view: FrameView) -> None:
+    """Copy ``view``'s pose, images, mask and time into ``fixed``."""
+    fixed.camera.T_cw.copy_(view.camera.T_cw)
+    fixed.rgb.copy_(view.rgb)
+    fixed.depth.copy_(view.depth)
+    fixed.moving.copy_(view.moving)
+    fixed.time.fill_(view.time)
+
+
 class DynamicSteps:
     """The retrospective optimisation between its steps: the optimiser over the dynamic map,
     the renders' pair buffers, the neighbours of the spatial term and the gradient hooks that hold
-    inactive Gaussians fixed (``close`` removes them). ``buffer[-1]`` is the current frame."""
+    inactive Gaussians fixed (``close`` removes them). ``buffer[-1]`` is the current frame.
+
+    With ``cfg.cuda_graphs`` on a CUDA map and whole-image views (``crop_margin`` -1, so every
+    view has one shape) the steps are replayed from CUDA graphs (``cuda_graph.py``): one for the
+    steps on the current frame, one for replayed frames (with the motion term), each reading its
+    views from fixed tensors."""
 
     def __init__(self, static: StaticMap, dynamic: DynamicMap, buffer: list[DynamicFrame], cfg: DynamicConfig,
                  ssim_weight: float, generator: torch.Generator):
         self._dynamic, self._cfg, self._ssim_weight, self._generator = dynamic, cfg, ssim_weight, generator
+        graphs = cfg.cuda_graphs and cfg.crop_margin < 0 and dynamic.device.type == "cuda"
         self.optimiser = adam(dynamic.parameters(), {
             "positions": cfg.lr_means, "times": cfg.lr_time, "log_scales": cfg.lr_scales,
             "rotors_left": cfg.lr_rotation, "rotors_right": cfg.lr_rotation, "opacity_logits": cfg.lr_opacity,
-            "colors": cfg.lr_color})
+            "colors": cfg.lr_color}, capturable=graphs)
         self._now = buffer[-1].time
         self._neighbours = velocity_neighbours(dynamic, self._now, cfg) if cfg.lambda_spatial > 0 else None
         self._fixed = detached(static.gaussians())
@@ -224,38 +248,65 @@ class DynamicSteps:
         self._max_log_time_scale = math.log(cfg.max_time_sigma)
         self._views = [frame_view(frame, cfg.crop_margin) for frame in buffer]
         self.hybrid_pairs, self.motion_pairs = PairBuffer(), PairBuffer()
-        self.last: LossTerms | None = None
-        """The terms of the last step that ran (NaN until one has)."""
+        nan = torch.full((), float("nan"), device=dynamic.device)
+        self.last = LossTerms(*(nan.clone() for _ in range(4)))
+        """The terms of the last step that ran (NaN until one has), updated in place."""
+        self._fixed_views = [fixed_view(self._views[-1]) for _ in range(2)] if graphs else None
+        self._graphs = self._new_graphs() if graphs else None
+
+    @property
+    def replaying(self) -> bool:
+        """Whether the steps are replayed from captured CUDA graphs now (either kind)."""
+        return self._graphs is not None and any(graph.captured for graph in self._graphs.values())
 
     def step(self, step: int) -> None:
         """Optimisation step ``step`` (the current frame or a replayed one); no host sync once the
         pair buffers are sized."""
-        cfg = self._cfg
         i = replayed(step, self._past, self._generator)
         i = len(self._views) - 1 if i is None else i
-        color, depth, fits = hybrid_terms(self._fixed, self._dynamic, self._views[i], cfg, self._ssim_weight,
-                                          self.hybrid_pairs)
+        with_motion = self._cfg.lambda_motion > 0 and i + 1 < len(self._views)
+        if self._graphs is None:
+            self._step_on(self._views[i], self._views[i + 1] if with_motion else None)
+            return
+        load_view(self._fixed_views[0], self._views[i])
+        if with_motion:
+            load_view(self._fixed_views[1], self._views[i + 1])
+        self._graphs[with_motion]()
+
+    def grow(self) -> None:
+        """Let the pair buffers grow (one readback each); grown buffers need new graphs."""
+        grown = [self.hybrid_pairs.grow(), self.motion_pairs.grow()]
+        if any(grown) and self._graphs is not None:
+            self._graphs = self._new_graphs()
+
+    def close(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+
+    def _new_graphs(self) -> dict[bool, StepGraph]:
+        view, nxt = self._fixed_views
+        device = self._dynamic.device
+        return {False: StepGraph(lambda: self._step_on(view, None), device),
+                True: StepGraph(lambda: self._step_on(view, nxt), device)}
+
+    def _step_on(self, view: FrameView, nxt: FrameView | None) -> Tensor:
+        """One step on ``view``, with the motion term towards ``nxt`` unless None; returns [] bool
+        whether it ran."""
+        cfg = self._cfg
+        color, depth, fits = hybrid_terms(self._fixed, self._dynamic, view, cfg, self._ssim_weight, self.hybrid_pairs)
         zero = color * 0.0
         spatial = zero if self._neighbours is None else \
             cfg.lambda_spatial * spatial_term(self._dynamic, self._neighbours, self._now)
         motion = zero
-        if cfg.lambda_motion > 0 and i + 1 < len(self._views):
-            l_motion, motion_fits = motion_term(self._dynamic, self._views[i + 1], self.motion_pairs)
+        if nxt is not None:
+            l_motion, motion_fits = motion_term(self._dynamic, nxt, self.motion_pairs)
             motion, fits = cfg.lambda_motion * l_motion, both(fits, motion_fits)
         terms = LossTerms(color, depth, spatial, motion)
         ran = torch.isfinite(masked_step(self.optimiser, terms.total(), fits, self._dynamic.colors))
         with torch.no_grad():
             self._dynamic.log_scales[:, 3].clamp_(max=self._max_log_time_scale)
-        self.last = terms.kept(ran, self.last)
-
-    def grow(self) -> None:
-        """Let the pair buffers grow (one readback each)."""
-        self.hybrid_pairs.grow()
-        self.motion_pairs.grow()
-
-    def close(self) -> None:
-        for handle in self._handles:
-            handle.remove()
+        terms.keep_into(ran, self.last)
+        return ran
 
 
 def optimise_dynamic(static: StaticMap, dynamic: DynamicMap, buffer: list[DynamicFrame], cfg: DynamicConfig,

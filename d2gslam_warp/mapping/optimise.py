@@ -19,10 +19,12 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.config import MappingConfig
+from d2gslam_warp.cuda_graph import StepGraph
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.losses import color_loss, depth_l1
 from d2gslam_warp.mapping.expansion import densify
 from d2gslam_warp.mapping.keyframes import Keyframe
+from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import PairBuffer, render
 
 CHECK_EVERY = 10
@@ -45,9 +47,32 @@ def mapping_loss(static: StaticMap, kf: Keyframe, cfg: MappingConfig,
     return cfg.lambda_color * l_color + cfg.lambda_depth * l_depth, out.fits
 
 
+def fixed_keyframe(like: Keyframe) -> Keyframe:
+    """A keyframe of fixed tensors shaped like ``like``'s (every pixel static): what a captured
+    step reads, each step's keyframe copied in with :func:`load_keyframe`."""
+    obs = like.obs
+    fixed = Observation(like.index, obs.timestamp, torch.empty_like(obs.rgb), torch.empty_like(obs.depth),
+                        obs.intrinsics)
+    return Keyframe(like.index, fixed, torch.empty_like(like.T_cw), torch.ones_like(obs.depth, dtype=torch.bool))
+
+
+def load_keyframe(fixed: Keyframe, kf: Keyframe) -> None:
+    """Copy ``kf``'s images, pose and static pixels (all, when it has none) into ``fixed``."""
+    fixed.obs.rgb.copy_(kf.obs.rgb)
+    fixed.obs.depth.copy_(kf.obs.depth)
+    fixed.T_cw.copy_(kf.T_cw)
+    if kf.static_pixels is None:
+        fixed.static_pixels.fill_(True)
+    else:
+        fixed.static_pixels.copy_(kf.static_pixels)
+
+
 class MapSteps:
     """The keyframe optimisation between its steps: the map's optimiser and the renders' pair
-    buffer. ``keyframes[-1]`` is the new keyframe, the ``cfg.window`` before it the window."""
+    buffer. ``keyframes[-1]`` is the new keyframe, the ``cfg.window`` before it the window. With
+    ``cfg.cuda_graphs`` on a CUDA map the steps are replayed from a CUDA graph (``cuda_graph.py``),
+    which reads the step's keyframe from fixed tensors; a keyframe without static pixels is read
+    with all of its pixels static, which gives the same loss."""
 
     def __init__(self, static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
                  generator: torch.Generator):
@@ -55,24 +80,45 @@ class MapSteps:
         self._new = keyframes[-1]
         self._window = keyframes[-1 - cfg.window:-1]
         self._anchor = len(keyframes) - 1
-        self.optimiser = map_optimiser(static, cfg)
-        self.pairs = PairBuffer()
+        self._graphs = cfg.cuda_graphs and static.device.type == "cuda"
+        self._fixed = fixed_keyframe(self._new) if self._graphs else None
+        self._restart()
 
     def step(self, step: int) -> Tensor:
         """Optimisation step ``step`` (the new keyframe or a window keyframe, ``replayed``); no
         host sync once the pair buffer is sized. Returns [] the loss, NaN if the step was skipped."""
         past = replayed(step, len(self._window), self._generator)
         kf = self._new if past is None else self._window[past]
-        loss, fits = mapping_loss(self._static, kf, self._cfg, self.pairs)
-        return masked_step(self.optimiser, loss, fits, self._static.colors)
+        if self._graph is None:
+            return self._step_on(kf)
+        load_keyframe(self._fixed, kf)
+        return self._graph()
+
+    @property
+    def replaying(self) -> bool:
+        """Whether the steps are replayed from a captured CUDA graph now."""
+        return self._graph is not None and self._graph.captured
 
     def densify(self) -> None:
-        """Grow the map at the new keyframe's under-fit pixels; a grown map gets a fresh optimiser
-        and pair buffer."""
+        """Grow the map at the new keyframe's under-fit pixels; a grown map gets a fresh optimiser,
+        pair buffer and graph."""
         new = self._new
         if densify(self._static, new.obs, new.T_cw, new.static_pixels, self._cfg, self._generator, self._anchor):
-            self.optimiser = map_optimiser(self._static, self._cfg)
-            self.pairs = PairBuffer()
+            self._restart()
+
+    def grow(self) -> None:
+        """Let the pair buffer grow (one readback); a grown buffer needs a new graph."""
+        if self.pairs.grow() and self._graph is not None:
+            self._graph = StepGraph(lambda: self._step_on(self._fixed), self._static.device)
+
+    def _restart(self) -> None:
+        self.optimiser = map_optimiser(self._static, self._cfg, capturable=self._graphs)
+        self.pairs = PairBuffer()
+        self._graph = StepGraph(lambda: self._step_on(self._fixed), self._static.device) if self._graphs else None
+
+    def _step_on(self, kf: Keyframe) -> Tensor:
+        loss, fits = mapping_loss(self._static, kf, self._cfg, self.pairs)
+        return masked_step(self.optimiser, loss, fits, self._static.colors)
 
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
@@ -85,21 +131,23 @@ def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfi
         if cfg.densify_every and step and step % cfg.densify_every == 0:
             steps.densify()
         elif step % CHECK_EVERY == 0:
-            steps.pairs.grow()
+            steps.grow()
         loss = steps.step(step)
     return float("nan") if loss is None else float(loss)
 
 
-def map_optimiser(static: StaticMap, cfg: MappingConfig) -> torch.optim.Adam:
-    """Adam over the static map's parameters at the configured learning rates."""
+def map_optimiser(static: StaticMap, cfg: MappingConfig, capturable: bool = False) -> torch.optim.Adam:
+    """Adam over the static map's parameters at the configured learning rates (:func:`adam`)."""
     return adam(static.parameters(), {"means": cfg.lr_means, "log_scales": cfg.lr_scales, "quats": cfg.lr_rotation,
-                                      "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color})
+                                      "opacity_logits": cfg.lr_opacity, "colors": cfg.lr_color}, capturable)
 
 
-def adam(params: dict[str, Tensor], lrs: dict[str, float]) -> torch.optim.Adam:
+def adam(params: dict[str, Tensor], lrs: dict[str, float], capturable: bool = False) -> torch.optim.Adam:
     """Fused Adam over the named parameter tensors, one group (learning rate) per name in ``lrs``
-    (fused: it can skip a step on the device, :func:`masked_step`)."""
-    return torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()], fused=True)
+    (fused: it can skip a step on the device, :func:`masked_step`); ``capturable`` (CUDA only)
+    lets a CUDA graph capture its steps."""
+    return torch.optim.Adam([{"params": [params[name]], "lr": lr} for name, lr in lrs.items()], fused=True,
+                            capturable=capturable)
 
 
 def replayed(step: int, past: int, generator: torch.Generator) -> int | None:

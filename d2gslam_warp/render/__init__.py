@@ -49,9 +49,19 @@ def activate_static(static: StaticGaussians) -> tuple[torch.Tensor, torch.Tensor
                                   static.opacity_logits.contiguous())
 
 
-def slice_dynamic(dynamic: DynamicGaussians, time: float,
+def time_tensor(time: float | torch.Tensor, device: torch.device) -> torch.Tensor:
+    """[1] float32 ``time`` (seconds) on ``device``: a number written there (no host-to-device copy),
+    a [1] tensor (what a captured CUDA graph reads) checked and kept."""
+    if isinstance(time, torch.Tensor):
+        check_tensor("time", time, (1,), device)
+        return time
+    return torch.full((1,), float(time), dtype=torch.float32, device=device)
+
+
+def slice_dynamic(dynamic: DynamicGaussians, time: float | torch.Tensor,
                   device: torch.device | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The 3D Gaussians that 4D Gaussians are at ``time`` (seconds), differentiable.
+    """The 3D Gaussians that 4D Gaussians are at ``time`` (seconds: a number or a [1] float32
+    tensor on the device), differentiable.
 
     Returns:
         means [M, 3] world metres, covariances [M, 3, 3] metres^2, opacities [M] (peak opacity
@@ -61,11 +71,12 @@ def slice_dynamic(dynamic: DynamicGaussians, time: float,
     check_gaussians("dynamic", dynamic, DYNAMIC_SHAPES, device)
     return DynamicSlice.apply(dynamic.means.contiguous(), dynamic.log_scales.contiguous(),
                               dynamic.rotors_left.contiguous(), dynamic.rotors_right.contiguous(),
-                              dynamic.opacity_logits.contiguous(), float(time))
+                              dynamic.opacity_logits.contiguous(), time_tensor(time, device))
 
 
 def render(camera: Camera, static: StaticGaussians | None = None, dynamic: DynamicGaussians | None = None,
-           time: float = 0.0, background=(0.0, 0.0, 0.0), pairs: PairBuffer | None = None) -> RenderOutput:
+           time: float | torch.Tensor = 0.0, background=(0.0, 0.0, 0.0),
+           pairs: PairBuffer | None = None) -> RenderOutput:
     """Render static and (sliced at ``time``) dynamic Gaussians, sorted together by depth.
 
     Args:
@@ -75,7 +86,8 @@ def render(camera: Camera, static: StaticGaussians | None = None, dynamic: Dynam
             unnormalised, opacity_logits [N] (sigmoid), colors [N,3] as is), or None.
         dynamic: 4D Gaussians (means [M,4] (x,y,z metres, t seconds), log_scales [M,4],
             rotors_left/right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3]), or None.
-        time: seconds, the time at which the dynamic Gaussians are sliced.
+        time: seconds, the time at which the dynamic Gaussians are sliced (a number, or a [1]
+            float32 tensor on the device).
         background: RGB added with the final transmittance.
         pairs: the pair capacity shared by a loop's renders (:mod:`d2gslam_warp.render.pairs`):
             then no pair count is read back, and ``fits`` says whether the render is complete.

@@ -54,16 +54,16 @@ class StaticActivation(torch.autograd.Function):
 
 
 class DynamicSlice(torch.autograd.Function):
-    """4D Gaussians at ``time`` -> (means [M,3], covs [M,3,3], opacities [M])."""
+    """4D Gaussians at ``time`` ([1] float32 seconds, not differentiated) -> (means [M,3], covs [M,3,3],
+    opacities [M])."""
 
     @staticmethod
-    def forward(ctx, means4, log_scales4, left, right, opacity_logits, time: float):
+    def forward(ctx, means4, log_scales4, left, right, opacity_logits, time):
         m = means4.shape[0]
         means3 = means4.new_empty((m, 3))
         covs = means4.new_empty((m, 3, 3))
         opacities = means4.new_empty((m,))
-        ctx.save_for_backward(means4, log_scales4, left, right, opacity_logits)
-        ctx.time = time
+        ctx.save_for_backward(means4, log_scales4, left, right, opacity_logits, time)
         if m:
             launch(gaussians.slice_dynamic_kernel, m, means4.device,
                    **DynamicSlice._inputs(means4, log_scales4, left, right, opacity_logits, time),
@@ -73,12 +73,12 @@ class DynamicSlice(torch.autograd.Function):
     @staticmethod
     def _inputs(means4, log_scales4, left, right, opacity_logits, time) -> dict:
         return {"means4": means4, "log_scales4": log_scales4, "rotors_left": left, "rotors_right": right,
-                "opacity_logits": opacity_logits, "time": float(time)}
+                "opacity_logits": opacity_logits, "time": time}
 
     @staticmethod
     def backward(ctx, grad_means3, grad_covs, grad_opacities):
         saved = ctx.saved_tensors
-        inputs = DynamicSlice._inputs(*saved, ctx.time)
+        inputs = DynamicSlice._inputs(*saved)
         grads = {name: torch.zeros_like(t) for name, t in inputs.items() if name != "time"}
         if saved[0].shape[0]:
             launch_adjoint(gaussians.slice_dynamic_kernel, saved[0].shape[0], saved[0].device, inputs,

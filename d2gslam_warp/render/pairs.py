@@ -40,8 +40,11 @@ class PairBuffer:
 
     def record(self, count: Tensor) -> Tensor:
         """Called by a render with its pair ``count`` ([] int32, on the device): keeps the largest
-        seen and returns [] bool whether the render's pairs fitted."""
-        self._needed = count if self._needed is None else torch.maximum(self._needed, count)
+        seen (in place, in one tensor, so that a replayed CUDA graph keeps it too) and returns []
+        bool whether the render's pairs fitted."""
+        if self._needed is None:
+            self._needed = torch.zeros_like(count)
+        torch.maximum(self._needed, count, out=self._needed)
         return count <= self.capacity
 
     def grow(self) -> bool:
@@ -50,7 +53,7 @@ class PairBuffer:
         if self._needed is None:
             return False
         needed = int(self._needed)
-        self._needed = None
+        self._needed.zero_()
         if needed <= self.capacity:
             return False
         self.capacity = self._room(needed)

@@ -91,7 +91,7 @@ def slice_dynamic_kernel(
     rotors_left: wp.array(dtype=wp.vec4),  # [M] l (w, x, y, z)
     rotors_right: wp.array(dtype=wp.vec4),  # [M] r (w, x, y, z)
     opacity_logits: wp.array(dtype=float),  # [M]
-    time: float,  # seconds
+    time: wp.array(dtype=float),  # [1] seconds (an array, so that a captured CUDA graph can read a new one)
     means3: wp.array(dtype=wp.vec3),  # out [M] sliced means, world metres
     covs: wp.array(dtype=wp.mat33),  # out [M] sliced covariances, m^2
     opacities: wp.array(dtype=float),  # out [M] opacity at ``time``
@@ -105,7 +105,7 @@ def slice_dynamic_kernel(
     b = wp.vec3(sigma[0, 3], sigma[1, 3], sigma[2, 3])
     c = sigma[3, 3]
     mu = means4[i]
-    dt = time - mu[3]
+    dt = time[0] - mu[3]
     means3[i] = wp.vec3(mu[0], mu[1], mu[2]) + b * (dt / c)
     a = wp.mat33(
         sigma[0, 0], sigma[0, 1], sigma[0, 2],

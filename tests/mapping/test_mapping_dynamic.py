@@ -201,3 +201,40 @@ def test_optimisation_steps_run_without_a_host_sync():
     finally:
         steps.close()
     assert math.isfinite(float(steps.last.total()))
+
+
+@pytest.mark.cuda
+def test_steps_replayed_as_cuda_graphs_follow_the_eager_steps():
+    """On CUDA, 16 steps over a three-frame buffer with ``dynamic.cuda_graphs`` (both kinds of step
+    captured after two eager ones, then replayed) end with the loss terms and dynamic parameters
+    of 16 eager steps on a copy of the same maps within 1e-3 (relative; atomic sums and capturable
+    Adam's arithmetic differ in the last bits), and the graphs are in use."""
+    device = torch.device("cuda:0")
+    background = wall()
+    cfg = DynamicConfig(iterations=0)
+    dynamic, buffer, generator = DynamicMap("cpu"), [], torch.Generator().manual_seed(0)
+    for i in range(3):
+        t = i / 15.0
+        obs, mask = observe(i, t, background, patch(torch.tensor([0.1 + 0.02 * i, 0.0, 1.5])))
+        expand_dynamic(background, dynamic, obs, T_CW, mask, t, cfg, MappingConfig(), generator)
+        buffer.append(DynamicFrame(replace(obs, rgb=obs.rgb.to(device), depth=obs.depth.to(device)),
+                                   T_CW.to(device), mask.to(device), t))
+    static = StaticMap(device)
+    static.load_state_dict({k: v.to(device) for k, v in background.state_dict().items()})
+    results = []
+    for graphs in (False, True):
+        moving = DynamicMap(device)
+        moving.load_state_dict({k: v.to(device) for k, v in dynamic.state_dict().items()})
+        steps = DynamicSteps(static, moving, buffer, replace(cfg, iterations=16, cuda_graphs=graphs), 0.2,
+                             torch.Generator().manual_seed(1))
+        try:
+            for step in range(16):
+                steps.step(step)
+        finally:
+            steps.close()
+        results.append((float(steps.last.total()), {k: v.detach().clone() for k, v in moving.parameters().items()}))
+    assert steps.replaying
+    (eager_loss, eager), (graph_loss, graph) = results
+    assert math.isfinite(graph_loss) and abs(graph_loss - eager_loss) <= 1e-3 * abs(eager_loss)
+    for name, value in graph.items():
+        torch.testing.assert_close(value, eager[name], rtol=1e-3, atol=1e-5, msg=name)

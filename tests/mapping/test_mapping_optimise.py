@@ -1,5 +1,6 @@
 """Keyframe optimisation improves the renders of the keyframes it optimises."""
 
+import dataclasses
 import math
 
 import pytest
@@ -93,3 +94,31 @@ def test_optimisation_steps_run_without_a_host_sync(static_synthetic):
     finally:
         torch.cuda.set_sync_debug_mode("default")
     assert math.isfinite(first) and float(loss) < first
+
+
+@pytest.mark.cuda
+def test_steps_replayed_as_cuda_graphs_follow_the_eager_steps(static_synthetic):
+    """On CUDA, 24 steps over two keyframes with ``mapping.cuda_graphs`` (two eager steps, then the
+    capture and replays, each reading its keyframe from the fixed tensors) give the losses of 24
+    eager steps on a copy of the same map within 1e-3 (relative; the compositing backward's atomic
+    sums and capturable Adam's arithmetic differ in the last bits), and the graph is in use."""
+    device = "cuda:0"
+    sequence = open_tum_sequence(static_synthetic)
+    T_wc0 = torch.tensor(sequence.gt_poses()[0], dtype=torch.float32, device=device)
+    generator = torch.Generator().manual_seed(0)
+    config = load_config(None, ["mapping.window=1"])
+    maps, keyframes = [StaticMap(device), StaticMap(device)], []
+    for index in (0, 10):
+        obs = Observation.from_frame(sequence[index], sequence.intrinsics, device)
+        T_wc = torch.linalg.inv(T_wc0) @ torch.tensor(sequence.gt_poses()[index], dtype=torch.float32, device=device)
+        add_pixels(maps[0], obs, T_wc, obs.depth > 0, 2, config.mapping.initial_opacity, generator)
+        keyframes.append(Keyframe(obs.index, obs, se3_inverse(T_wc)))
+    maps[1].load_state_dict(maps[0].state_dict())
+    losses = []
+    for static, graphs in zip(maps, (False, True)):
+        cfg = dataclasses.replace(config.mapping, cuda_graphs=graphs)
+        steps = MapSteps(static, keyframes, cfg, torch.Generator().manual_seed(1))
+        losses.append(torch.stack([steps.step(i).clone() for i in range(24)]).cpu())
+    assert steps.replaying
+    assert torch.isfinite(losses[1]).all()
+    torch.testing.assert_close(losses[1], losses[0], rtol=1e-3, atol=0)
