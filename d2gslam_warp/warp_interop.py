@@ -35,10 +35,12 @@ def array(tensor: torch.Tensor, dtype=None) -> wp.array:
 
 def torch_stream(device: torch.device):
     """Context that makes Warp utilities (sorting, hash grids) run on torch's current stream of
-    ``device`` (no-op on CPU); :func:`launch` picks that stream itself."""
+    ``device`` (no-op on CPU); :func:`launch` picks that stream itself. It does not make that
+    stream wait for Warp's own: nothing of this package runs there, and a wait on it inside a CUDA
+    graph capture would be an illegal dependency on a stream outside the capture."""
     wp.init()
     if device.type == "cuda":
-        return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)))
+        return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)), sync_enter=False)
     return contextlib.nullcontext()
 
 
