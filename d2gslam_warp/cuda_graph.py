@@ -14,6 +14,8 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
+from d2gslam_warp.warp_interop import warp_capture
+
 WARMUP = 2
 """Eager calls before the capture (they size the renders' pair buffers and the optimiser state)."""
 
@@ -54,7 +56,7 @@ class StepGraph:
             current.wait_stream(side)
             return out
         graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph, capture_error_mode="thread_local"):
+        with torch.cuda.graph(graph, capture_error_mode="thread_local"), warp_capture(self._device):
             self._out = self._fn()
         self._graph = graph
         graph.replay()

@@ -44,6 +44,21 @@ def torch_stream(device: torch.device):
     return contextlib.nullcontext()
 
 
+@contextlib.contextmanager
+def warp_capture(device: torch.device):
+    """Context, inside a torch CUDA graph capture (``torch.cuda.graph``, thread-local mode) on torch's
+    current stream of ``device``, that registers the capture with Warp: its utilities then allocate
+    their temporary buffers (the radix sort's) as allocations of the graph, released with it,
+    instead of leaking one per capture."""
+    wp.init()
+    stream = wp.stream_from_torch(torch.cuda.current_stream(device))
+    wp.capture_begin(stream=stream, external=True, capture_mode=wp.CaptureMode.THREAD_LOCAL)
+    try:
+        yield
+    finally:
+        wp.capture_end(stream=stream)
+
+
 def pinhole_camera(intrinsics: Intrinsics) -> PinholeCamera:
     """The kernels' float32 copy of ``intrinsics`` (pixels; ``near`` in metres)."""
     camera = PinholeCamera()

@@ -17,11 +17,12 @@ def test_a_step_graph_needs_a_cuda_device():
 
 
 @pytest.mark.cuda
-def test_replays_run_the_warp_kernels_and_the_sort_on_the_inputs_copied_in():
+def test_replays_run_the_warp_kernels_and_the_sort_on_the_inputs_copied_in(capfd):
     """Each call reads the inputs copied into fixed tensors: a Warp kernel (the static Gaussians'
     covariances, checked against the torch reference) and Warp's radix sort of keys derived from
     them (checked against torch.sort); the eager calls and the replays give the same as a direct
-    computation, and the graph is captured after ``WARMUP`` calls."""
+    computation, and the graph is captured after ``WARMUP`` calls. The capture is registered with
+    Warp: its sort buffer is the graph's, so Warp does not warn of a leaked one."""
     device = torch.device("cuda:0")
     n = 64
     log_scales = torch.zeros((n, 3), device=device)
@@ -56,3 +57,4 @@ def test_replays_run_the_warp_kernels_and_the_sort_on_the_inputs_copied_in():
                                    static_covariances(inputs[0].to(device), inputs[1].to(device)))
         torch.testing.assert_close(out[:, 9], sorted_keys.float(), rtol=0, atol=0)
         torch.testing.assert_close(out[:, 10], order.float(), rtol=0, atol=0)
+    assert "sort warning" not in capfd.readouterr().err

@@ -66,7 +66,9 @@ class GaussianParameters:
         return {name: getattr(self, name).detach() for name in (*self.SHAPES, *self.TAGS)}
 
     def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        """Take copies of ``state``'s fields and tags (on this map's device): optimising the map
+        leaves ``state``, and any map it came from, unchanged."""
         for field in self.SHAPES:
-            setattr(self, field, state[field].to(self.device).contiguous().requires_grad_(True))
+            setattr(self, field, state[field].to(self.device, copy=True).contiguous().requires_grad_(True))
         for tag in self.TAGS:
-            setattr(self, tag, state[tag].to(self.device))
+            setattr(self, tag, state[tag].to(self.device, copy=True))

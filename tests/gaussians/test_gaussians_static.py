@@ -30,6 +30,20 @@ def test_anchors_survive_keep_and_take():
     assert (taken["anchor"] == 1).all() and not (static.anchor == 1).any()
 
 
+def test_a_loaded_map_is_a_copy_of_the_state():
+    """Changing a map loaded from another's state (same device) leaves the other map unchanged."""
+    static = anchored_map()
+    before = {name: value.clone() for name, value in static.state_dict().items()}
+    loaded = StaticMap("cpu")
+    loaded.load_state_dict(static.state_dict())
+    with torch.no_grad():
+        loaded.means.add_(1.0)
+        loaded.colors.zero_()
+    loaded.anchor.fill_(7)
+    for name, value in static.state_dict().items():
+        assert torch.equal(value, before[name]), name
+
+
 def test_followers_render_from_the_moved_keyframe_as_before():
     """Move keyframe 1 by a rigid motion M: its Gaussians, seen from camera T_cw M^-1, render the
     image they rendered from T_cw (checked against the render of that group alone, before)."""
