@@ -15,11 +15,19 @@ allocations, per run), the process's peak resident memory so far, static and dyn
 the end; and from the same run ATE, whole-image
 PSNR of the final maps and mask IoU, so that speed and accuracy are read together.
 
-Prints a table and writes JSON (every run's full ``metrics.json`` included).
+Then (``--count-frames``, 0 to skip) each sequence's first frames run again under torch's
+profiler, for a second table: per stage and frame (frames 2..K), the optimisation steps (tracking:
+both stages' iterations; static mapping: ``mapping.iterations`` a keyframe; dynamic modelling:
+``dynamic.iterations`` a frame with moving content), and on CUDA the kernel launch calls, CUDA
+graph replays, kernels the GPU ran and host syncs (:mod:`d2gslam_warp.profiling`); on every device
+the host time per step (the stage's time less its time blocked in syncs, under the profiler, so
+somewhat inflated).
+
+Prints the tables and writes JSON (every run's full ``metrics.json`` included).
 
 Usage: ``python apps/bench_slam.py --device cuda:0 --size 640x480 --frames 60
 [--sequences synthetic,inserted,tum] [--tum ../shared/data/tum_fr1_xyz_37] [--set KEY=VALUE ...]
-[--work DIR] --out bench_slam.json``
+[--count-frames 6] [--work DIR] --out bench_slam.json``
 """
 
 import argparse
@@ -32,9 +40,13 @@ import torch
 
 from d2gslam_warp.cli import parse_size, report
 from d2gslam_warp.config import load_config
+from d2gslam_warp.data.open import open_sequence
 from d2gslam_warp.data.synthetic import generate_insert, generate_synthetic
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.observation import Observation
+from d2gslam_warp.pipeline import Pipeline
+from d2gslam_warp.profiling import FRAME_RANGE, spans_of, stage_counts
 from d2gslam_warp.run import run
 
 SEQUENCES = ("synthetic", "inserted", "tum")
@@ -91,18 +103,57 @@ def row(name: str, metrics: dict) -> dict:
             "mask_iou": metrics.get("mask_iou"), "tracking_iterations": metrics.get("tracking_iterations_mean")}
 
 
+def stage_steps(config, stats: list) -> dict[str, float]:
+    """Optimisation steps per frame of each stage with steps, over ``stats`` (FrameStats)."""
+    n = len(stats)
+    return {"tracking": sum(s.tracking_iterations + (s.joint_iterations or 0) for s in stats) / n,
+            "mapping": config.mapping.iterations * sum(s.keyframe for s in stats) / n,
+            "dynamic": config.dynamic.iterations * sum(s.dynamic_mapped for s in stats) / n}
+
+
+def count_stages(config, data: Path) -> dict:
+    """Run the sequence of ``config`` (already cut to the counted frames) under torch's profiler;
+    per stage and frame after the first: steps, launches, graph replays, kernels, syncs (None on
+    the CPU) and host milliseconds per step (per frame for stages without steps)."""
+    device = torch.device(config.run.device)
+    sequence = open_sequence(data, config.data, config.camera)
+    pipeline = Pipeline(config, device)
+    activities = [torch.profiler.ProfilerActivity.CPU]
+    if device.type == "cuda":
+        activities.append(torch.profiler.ProfilerActivity.CUDA)
+    stats = []
+    with torch.profiler.profile(activities=activities) as profile:
+        for frame in sequence:
+            with torch.profiler.record_function(FRAME_RANGE):
+                stats.append(pipeline.process(Observation.from_frame(frame, sequence.intrinsics, device)).stats)
+    counted = stats[1:]
+    steps = stage_steps(config, counted)
+    counts = stage_counts(spans_of(profile), tuple(STAGES))
+    out = {}
+    for stage, c in counts.items():
+        per_frame = {key: getattr(c, key) / len(counted) if device.type == "cuda" else None
+                     for key in ("launches", "graph_launches", "kernels", "syncs")}
+        n_steps = steps.get(stage)
+        host_ms = None if stage == "other" else c.host_ms / len(counted)  # no range: time not measured
+        out[stage] = per_frame | {"steps": n_steps, "host_ms": host_ms,
+                                  "host_ms_per_step": host_ms / n_steps if n_steps else None}
+    return {"frames": len(counted), "stages": out}
+
+
 def bench(args) -> dict:
     width, height = parse_size(args.size)
     names = sequence_names(args.sequences)
     if args.frames < 3:
         raise InputError(f"--frames: at least 3, got {args.frames}")
+    if args.count_frames < 0 or args.count_frames == 1:
+        raise InputError(f"--count-frames: 0 (none) or at least 2, got {args.count_frames}")
     load_config(None, args.set)  # a bad override is named before any data is generated
     temporary = None if args.work else tempfile.TemporaryDirectory(prefix="bench_slam_")
     work = Path(args.work or temporary.name)
     work.mkdir(parents=True, exist_ok=True)
     try:
         prepared = {name: prepare(name, args, work / "data", width, height) for name in names}
-        rows, runs = [], {}
+        rows, runs, counts = [], {}, {}
         for name, (data, config_file, overrides) in prepared.items():
             config = load_config(CONFIGS / config_file, [f"run.device={args.device}", *overrides, *args.set])
             if args.device.startswith("cuda"):
@@ -112,13 +163,18 @@ def bench(args) -> dict:
             rows.append(row(name, metrics))
             runs[name] = metrics
             print(f"{name}: {metrics['frames']} frames, {rows[-1]['total_ms']:.1f} ms per frame", file=sys.stderr)
+            if args.count_frames:
+                cut = [f"data.max_frames={min(args.count_frames, args.frames)}", "run.progress=false"]
+                counts[name] = count_stages(load_config(CONFIGS / config_file, [
+                    f"run.device={args.device}", *overrides, *args.set, *cut]), data)
     finally:
         if temporary is not None:
             temporary.cleanup()
     return {"device": args.device, "gpu": torch.cuda.get_device_name(args.device) if args.device.startswith("cuda")
             else platform.processor() or platform.machine(), "size": [width, height], "frames": args.frames,
-            "overrides": list(args.set), "targets": {"total_ms": TARGET_TOTAL_MS, "separation_ms": TARGET_SEPARATION_MS},
-            "rows": rows, "metrics": runs}
+            "overrides": list(args.set),
+            "targets": {"total_ms": TARGET_TOTAL_MS, "separation_ms": TARGET_SEPARATION_MS},
+            "rows": rows, "counts": counts, "metrics": runs}
 
 
 def cell(value, digits: int = 1) -> str:
@@ -141,6 +197,22 @@ def print_table(result: dict) -> None:
         print("| " + " | ".join(cells) + " |")
     t = result["targets"]
     print(f"targets at 640x480 on an H100: total <= {t['total_ms']:.0f} ms, separation <= {t['separation_ms']:.0f} ms")
+    if result["counts"]:
+        print_counts(result["counts"])
+
+
+def print_counts(counts: dict) -> None:
+    frames = next(iter(counts.values()))["frames"]
+    print(f"\nper stage and frame, frames 2..{frames + 1} run again under torch's profiler (launches, graph "
+          "replays, kernels and syncs counted on CUDA only); host ms per step (per frame without steps)")
+    head = ["sequence", "stage", "steps", "launches", "graph replays", "kernels", "syncs", "host ms", "host ms/step"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for name, count in counts.items():
+        for stage, c in count["stages"].items():
+            cells = [name, stage, cell(c["steps"]), cell(c["launches"]), cell(c["graph_launches"]), cell(c["kernels"]),
+                     cell(c["syncs"]), cell(c["host_ms"], 2), cell(c["host_ms_per_step"], 3)]
+            print("| " + " | ".join(cells) + " |")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sequences", default=",".join(SEQUENCES))
     parser.add_argument("--tum", default="../shared/data/tum_fr1_xyz_37", help="TUM folder of 'inserted' and 'tum'")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override, repeatable")
+    parser.add_argument("--count-frames", type=int, default=6,
+                        help="frames of each sequence (at most --frames) run again under the profiler for the counts "
+                             "(0: none)")
     parser.add_argument("--work", help="keep the generated data and run directories here (default: a temporary folder)")
     parser.add_argument("--out", default="bench_slam.json")
     args = parser.parse_args(argv)

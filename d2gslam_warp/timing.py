@@ -7,6 +7,8 @@ import time
 
 import torch
 
+from d2gslam_warp.profiling import STAGE_RANGE
+
 
 def synchronize(device: torch.device) -> None:
     """Wait for queued GPU work so wall-clock stage timings are honest."""
@@ -16,7 +18,8 @@ def synchronize(device: torch.device) -> None:
 
 class Clock:
     """Wall-clock milliseconds of named stages: ``with clock.stage("tracking"):`` charges the
-    block's time to ``ms["tracking"]`` (blocks of one name add up).
+    block's time to ``ms["tracking"]`` (blocks of one name add up), and marks the block as a
+    profiler range for the counts of :mod:`d2gslam_warp.profiling`.
 
     With ``synchronise`` the device is waited for at both ends of a block, so that the time is
     the GPU's work and not only its launches; without it nothing waits (the times are then host
@@ -39,13 +42,14 @@ class Clock:
     @contextlib.contextmanager
     def stage(self, name: str):
         """Charge the time the block takes to ``prefix + name``."""
+        key = self.prefix + name
         self._wait()
         start = time.perf_counter()
         try:
-            yield
+            with torch.profiler.record_function(STAGE_RANGE + key):
+                yield
         finally:
             self._wait()
-            key = self.prefix + name
             self.ms[key] = self.ms.get(key, 0.0) + (time.perf_counter() - start) * 1e3
 
     def scoped(self, prefix: str) -> "Clock":

@@ -17,6 +17,7 @@ def bench():
 @pytest.mark.parametrize("argv, key", [(["--sequences", "synthetic,bonn"], "--sequences"),
                                        (["--sequences", "tum", "--tum", "/nonexistent"], "--tum"),
                                        (["--size", "64by48"], "--size"), (["--frames", "2"], "--frames"),
+                                       (["--count-frames", "1"], "--count-frames"),
                                        (["--set", "tracking.iterationz=3"], "tracking.iterationz")])
 def test_bad_arguments_exit_2_naming_the_flag(bench, tmp_path, capsys, argv, key):
     out = tmp_path / "b.json"
@@ -34,9 +35,13 @@ def test_a_tum_size_of_another_aspect_ratio_is_refused(bench, tum_clip, tmp_path
 
 
 def test_a_short_run_reports_what_its_run_directory_measured(bench, tmp_path, capsys):
+    """The table and JSON give the run directory's timings and accuracy; the profiled re-run of
+    frames 2..5 gives the steps the run directory records (tracking iterations, 3 mapping steps
+    a keyframe after the first, 3 dynamic steps a frame with moving content), host time for
+    the stages that ran, and no launches on the CPU."""
     out = tmp_path / "b.json"
     assert bench.main(["--device", "cpu", "--size", "64x48", "--frames", "5", "--sequences", "synthetic",
-                       "--work", str(tmp_path / "work"), "--out", str(out), *FEW]) == 0
+                       "--count-frames", "5", "--work", str(tmp_path / "work"), "--out", str(out), *FEW]) == 0
     result = json.loads(out.read_text())
     written = json.loads((tmp_path / "work" / "runs" / "synthetic" / "metrics.json").read_text())
     (r,) = result["rows"]
@@ -51,3 +56,15 @@ def test_a_short_run_reports_what_its_run_directory_measured(bench, tmp_path, ca
     assert r["gaussians"] == written["gaussians"] > 0 and r["gpu_peak_mib"] is None
     table = capsys.readouterr().out
     assert "| synthetic | 5 |" in table and f"{r['total_ms']:.1f}" in table
+    counts = result["counts"]["synthetic"]
+    stages = counts["stages"]
+    assert counts["frames"] == 4
+    if written["joint_tracking_frames"] == 0:
+        assert stages["tracking"]["steps"] == pytest.approx(written["tracking_iterations_mean"])
+    assert stages["mapping"]["steps"] == pytest.approx(3 * (written["keyframes"] - 1) / 4)
+    assert stages["dynamic"]["steps"] == pytest.approx(3 * t["dynamic_ms_per_dynamic_frame"]["frames"] / 4)
+    assert stages["tracking"]["host_ms"] > 0 and stages["separation"]["host_ms"] > 0
+    assert stages["tracking"]["host_ms_per_step"] == pytest.approx(stages["tracking"]["host_ms"]
+                                                                  / stages["tracking"]["steps"])
+    assert all(stage[key] is None for stage in stages.values() for key in ("launches", "kernels", "syncs"))
+    assert "| synthetic | tracking |" in table
