@@ -200,7 +200,7 @@ class MappingConfig:
     prune_scale: float = doc("Gaussians whose largest std-dev exceeds this are removed, metres.", 0.5)
     cuda_graphs: bool = doc("Replay the optimisation steps after each keyframe as CUDA graphs (captured after "
                             "two eager steps, again after densification or a grown pair buffer). CUDA only: on "
-                            "the CPU the steps run as they are.", True)
+                            "the CPU the steps run as they are.", False)
     initial_opacity: float = doc("Opacity of a new Gaussian.", 0.5)
     max_gaussians: int = doc("Largest map size: a keyframe adds at most the room left, a random subset of its "
                              "new pixels.", 500000)
@@ -329,7 +329,7 @@ class DynamicConfig:
                            "(-1: the whole image).", -1)
     cuda_graphs: bool = doc("Replay the retrospective optimisation's steps as CUDA graphs (one for the current "
                             "frame, one for replayed frames; captured after two eager steps of each). CUDA and "
-                            "crop_margin -1 only: otherwise the steps run as they are.", True)
+                            "crop_margin -1 only: otherwise the steps run as they are.", False)
     replay_frames: int = doc("Dynamic replay buffer: past frames with moving content revisited by the "
                              "retrospective optimisation.", 8)
     iterations: int = doc("Retrospective optimisation steps of the dynamic Gaussians per frame with moving "

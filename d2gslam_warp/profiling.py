@@ -71,7 +71,23 @@ RANGE = "user_annotation"
 
 def spans_of(profile) -> list[Span]:
     """The events of a finished ``torch.profiler.profile`` as spans."""
-    return [Span(e.name, e.time_range.start, e.time_range.end, e.thread, e.activity_type) for e in profile.events()]
+    return [Span(e.name, e.time_range.start, e.time_range.end, e.thread, kind_of(e)) for e in profile.events()]
+
+
+def kind_of(event) -> str:
+    """A profiler event's activity type; for torch versions whose events do not carry it, told
+    from where it ran, whether it is a range, and (host calls, GPU copies) its name."""
+    kind = getattr(event, "activity_type", None)
+    if kind:
+        return kind
+    from torch.autograd import DeviceType
+
+    on_gpu = event.device_type == DeviceType.CUDA
+    if event.is_user_annotation:
+        return "gpu_user_annotation" if on_gpu else RANGE
+    if on_gpu:
+        return "gpu_memcpy" if event.name.startswith(("Memcpy", "Memset")) else "kernel"
+    return "cuda_runtime" if event.name in LAUNCHES | GRAPH_LAUNCHES | SYNCS else "cpu_op"
 
 
 def stage_counts(spans: Iterable[Span], stages: Sequence[str], skip_frames: int = 1) -> dict[str, StageCount]:

@@ -12,6 +12,10 @@ before the launch has read it.
 
 import contextlib
 import functools
+import importlib
+import os
+import pkgutil
+from collections.abc import Callable
 
 import torch
 import warp as wp
@@ -33,6 +37,16 @@ def array(tensor: torch.Tensor, dtype=None) -> wp.array:
     return wp.from_torch(tensor.detach(), dtype=dtype)
 
 
+@functools.lru_cache(maxsize=128)
+def warp_stream(stream: torch.cuda.Stream) -> "wp.Stream":
+    """The one ``wp.Stream`` of a torch CUDA stream. Warp registers a stream when a ``wp.Stream``
+    of it is made and forgets it, with its graph capture and its sort's scratch buffer, when any
+    such object is freed; so every launch and capture shares one object per stream (torch hands
+    out streams from a small pool, so there are few)."""
+    wp.init()
+    return wp.stream_from_torch(stream)
+
+
 def torch_stream(device: torch.device):
     """Context that makes Warp utilities (sorting, hash grids) run on torch's current stream of
     ``device`` (no-op on CPU); :func:`launch` picks that stream itself. It does not make that
@@ -40,7 +54,7 @@ def torch_stream(device: torch.device):
     graph capture would be an illegal dependency on a stream outside the capture."""
     wp.init()
     if device.type == "cuda":
-        return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(device)), sync_enter=False)
+        return wp.ScopedStream(warp_stream(torch.cuda.current_stream(device)), sync_enter=False)
     return contextlib.nullcontext()
 
 
@@ -51,12 +65,28 @@ def warp_capture(device: torch.device):
     their temporary buffers (the radix sort's) as allocations of the graph, released with it,
     instead of leaking one per capture."""
     wp.init()
-    stream = wp.stream_from_torch(torch.cuda.current_stream(device))
+    stream = warp_stream(torch.cuda.current_stream(device))
     wp.capture_begin(stream=stream, external=True, capture_mode=wp.CaptureMode.THREAD_LOCAL)
     try:
         yield
     finally:
         wp.capture_end(stream=stream)
+
+
+def load_kernels(device: torch.device, before: Callable[[int], None] | None = None) -> list[str]:
+    """Compile (on first use; Warp caches the result in ``WARP_CACHE_PATH``) and load every Warp
+    module of ``d2gslam_warp.kernels`` on ``device``, several at once, so that no frame waits for
+    it later. ``before`` is called with the number of modules once Warp is initialised, just
+    before the loading starts. Returns the modules' names."""
+    wp.init()
+    package = importlib.import_module("d2gslam_warp.kernels")
+    names = [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")]
+    for name in names:
+        importlib.import_module(name)
+    if before is not None:
+        before(len(names))
+    wp.load_module(package, device=wp.device_from_torch(device), recursive=True, max_workers=os.cpu_count() or 1)
+    return names
 
 
 def pinhole_camera(intrinsics: Intrinsics) -> PinholeCamera:
@@ -113,7 +143,7 @@ def _placement(device: torch.device) -> dict:
     """``wp.launch`` keywords that run a kernel on torch's current stream of ``device``."""
     wp.init()
     if device.type == "cuda":
-        return {"stream": wp.stream_from_torch(torch.cuda.current_stream(device))}
+        return {"stream": warp_stream(torch.cuda.current_stream(device))}
     return {"device": wp.device_from_torch(device)}
 
 

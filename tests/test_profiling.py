@@ -86,3 +86,25 @@ def test_a_profiled_cuda_stage_counts_its_torch_and_warp_kernels_and_its_readbac
     assert (tracking.launches, tracking.kernels, tracking.syncs, tracking.graph_launches) == (4, 4, 1, 0)
     assert 0.0 < tracking.host_ms
     assert (mapping.launches, mapping.kernels, mapping.syncs) == (0, 0, 0)
+
+
+def test_events_without_an_activity_type_are_told_apart():
+    """Events of torch versions that do not carry the activity type: ranges on the host and their
+    copies on the GPU, kernels and copies on the GPU, the host's CUDA calls and its operators."""
+    from types import SimpleNamespace
+
+    from torch.autograd import DeviceType
+
+    from d2gslam_warp.profiling import kind_of
+
+    def event(name, device, annotation=False):
+        return SimpleNamespace(name=name, device_type=device, is_user_annotation=annotation)
+
+    cpu, gpu = DeviceType.CPU, DeviceType.CUDA
+    assert kind_of(event("d2gslam:tracking", cpu, True)) == "user_annotation"
+    assert kind_of(event("d2gslam:tracking", gpu, True)) == "gpu_user_annotation"
+    assert kind_of(event("void add_kernel<float>(...)", gpu)) == "kernel"
+    assert kind_of(event("Memcpy DtoH (Device -> Pageable)", gpu)) == "gpu_memcpy"
+    assert kind_of(event("cuLaunchKernel", cpu)) == "cuda_runtime"
+    assert kind_of(event("cudaStreamSynchronize", cpu)) == "cuda_runtime"
+    assert kind_of(event("aten::add", cpu)) == "cpu_op"

@@ -1,6 +1,9 @@
 """The kernel-launch boundary: arguments by name, declared dtypes, and adjoint launches that make
 their own scratch."""
 
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 from conftest import DEVICES
@@ -8,7 +11,7 @@ from d2gslam_warp.kernels.raster import gaussians
 
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.render._torch_impl import static_covariances
-from d2gslam_warp.warp_interop import launch, launch_adjoint, pinhole_camera
+from d2gslam_warp.warp_interop import launch, launch_adjoint, load_kernels, pinhole_camera, warp_stream
 
 KERNEL = gaussians.static_gaussians_kernel
 """(log_scales [N] vec3, quats [N] vec4, opacity_logits [N]) -> (covs [N] mat33, opacities [N])."""
@@ -82,3 +85,25 @@ def test_pinhole_camera_holds_the_intrinsics_as_float32():
     assert (camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height) == (
         525.5, 520.25, 319.5, 239.5, 640.0, 480.0)
     assert camera.near == pytest.approx(0.05, rel=1e-7)
+
+
+@pytest.mark.cuda
+def test_a_torch_stream_has_one_warp_stream():
+    """Every call for torch's current stream (a new Python object each time) gives the same
+    ``wp.Stream``, on that CUDA stream; another torch stream gets its own."""
+    device = torch.device("cuda:0")
+    first = warp_stream(torch.cuda.current_stream(device))
+    assert warp_stream(torch.cuda.current_stream(device)) is first
+    assert first.cuda_stream == torch.cuda.current_stream(device).cuda_stream
+    side = torch.cuda.Stream(device)
+    assert warp_stream(side) is not first and warp_stream(side).cuda_stream == side.cuda_stream
+
+
+def test_load_kernels_names_every_kernel_file():
+    """Every Python file under kernels/ is a module that ``load_kernels`` imported and loaded."""
+    root = Path(__file__).resolve().parents[1] / "kernels"
+    files = {".".join(("d2gslam_warp.kernels", *p.relative_to(root).with_suffix("").parts))
+             for p in root.rglob("*.py") if p.name != "__init__.py"}
+    names = load_kernels(torch.device("cpu"))
+    assert files <= set(names)
+    assert all(name in sys.modules for name in names)
