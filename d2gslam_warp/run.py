@@ -25,6 +25,7 @@ The pipeline itself is ``pipeline.py``; this module reads it only through its vi
 import json
 import shutil
 import statistics
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -55,6 +56,7 @@ from d2gslam_warp.render import render
 from d2gslam_warp.report import FrameStats
 from d2gslam_warp.run_summary import MaskTally, memory_timeline, timing_summary
 from d2gslam_warp.timing import peak_memory
+from d2gslam_warp.warp_interop import load_kernels
 
 
 def check_output_dir(out: Path) -> None:
@@ -167,6 +169,21 @@ def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool)
     return state, config_yaml
 
 
+def prepare_kernels(device: torch.device, progress: bool) -> float:
+    """Load the Warp kernels before the first frame (compiling them the first time), saying so on
+    stderr with ``progress``; returns the milliseconds it took."""
+    def announce(modules: int) -> None:
+        sys.stderr.write(f"loading {modules} Warp kernel modules on {device} (compiled on first use, then cached)...")
+        sys.stderr.flush()
+
+    start = time.perf_counter()
+    load_kernels(device, announce if progress else None)
+    ms = (time.perf_counter() - start) * 1e3
+    if progress:
+        sys.stderr.write(f" {ms / 1e3:.1f} s\n")
+    return ms
+
+
 def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False, viewer=None) -> dict:
     """Validate, run the SLAM pipeline over every frame, and write the run directory.
 
@@ -191,6 +208,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
                    status=lambda: f"{view.gaussians} Gaussians, {view.keyframe_count} keyframes, "
                                   f"tracking loss {state.stats[-1].tracking_loss:.4f}")
     every = config.run.checkpoint_every
+    kernel_ms = prepare_kernels(device, config.run.progress)
     loop_start = time.perf_counter()
     for i, frame in zip(todo, frames):
         report = pipeline.process(Observation.from_frame(frame, sequence.intrinsics, device))
@@ -234,7 +252,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     metrics.update(keyframe_render_quality(view, sequence, device))
     metrics.update(reconstruction_quality(view, sequence, poses_wc, masks, device, config.run.progress))
     metrics["dba"] = view.bundle_adjustment_summary(final, final_ms)
-    metrics["timings"] = timing_summary(stats) | {"synchronised": config.run.timings}
+    metrics["timings"] = timing_summary(stats) | {"synchronised": config.run.timings, "kernel_load_ms": kernel_ms}
     metrics["memory"] = peak_memory(device, [s.ram_mib for s in stats]) | {"timeline": memory_timeline(stats)}
     if viewer is not None:
         metrics["viewer"] = viewer.summary(loop_s)

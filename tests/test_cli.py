@@ -72,6 +72,9 @@ def test_run_writes_resolved_config(make_tum_folder, tmp_path):
     assert metrics["frames"] == 3 and metrics["size"] == [64, 48] and metrics["frames_matched"] == 3
     written = (out / "config.yaml").read_text()
     assert "stride: 2" in written and "max_dt: 0.01" in written
+    loading = [line for line in result.stderr.splitlines()
+               if line.startswith("loading ") and "Warp kernel modules on cpu" in line]
+    assert len(loading) == 1 and loading[0].endswith(" s"), result.stderr
 
 
 def test_missing_folder(tmp_path):

@@ -57,7 +57,7 @@ def test_metrics_agree_with_files(static_run):
     assert "SE(3) Umeyama" in metrics["protocol"]
     for key in ("ate_rmse_m", "rpe_trans_m", "keyframe_psnr_db", "keyframe_depth_l1_m"):
         assert np.isfinite(metrics[key]), key
-    assert metrics["timings"]["tracking_ms"]["mean"] > 0
+    assert metrics["timings"]["tracking_ms"]["mean"] > 0 and metrics["timings"]["kernel_load_ms"] > 0
     high_water_kib = int(next(line for line in open("/proc/self/status") if line.startswith("VmHWM")).split()[1])
     assert 100 < metrics["memory"]["ram_peak_mib"] <= high_water_kib / 1024 + 1
     assert metrics["memory"]["gpu_peak_mib"] is None
