@@ -166,13 +166,10 @@ def test_a_cropped_view_renders_the_window_of_the_whole_image():
     assert frame_view(frame, -1).rgb is obs.rgb
 
 
-@pytest.mark.cuda
-def test_optimisation_steps_run_without_a_host_sync():
-    """On CUDA, after the first two steps (which size the pair buffers of the hybrid render and of
-    the motion term), eight steps of the retrospective optimisation over a three-frame buffer run
-    with torch's sync debug mode set to raise on any host synchronisation, and every one of them
-    runs (finite terms); ``.item()`` under the same mode raises, so the mode is on."""
-    device = torch.device("cuda:0")
+def three_frame_buffer(device: torch.device) -> tuple:
+    """A patch moving in front of the wall over three frames: the wall's static map, the dynamic
+    map expanded at each frame (on the CPU), those frames as a buffer on ``device``, the config
+    and the generator the expansion used."""
     background = wall()
     cfg = DynamicConfig(iterations=0)
     dynamic, buffer, generator = DynamicMap("cpu"), [], torch.Generator().manual_seed(0)
@@ -182,6 +179,17 @@ def test_optimisation_steps_run_without_a_host_sync():
         expand_dynamic(background, dynamic, obs, T_CW, mask, t, cfg, MappingConfig(), generator)
         buffer.append(DynamicFrame(replace(obs, rgb=obs.rgb.to(device), depth=obs.depth.to(device)),
                                    T_CW.to(device), mask.to(device), t))
+    return background, dynamic, buffer, cfg, generator
+
+
+@pytest.mark.cuda
+def test_optimisation_steps_run_without_a_host_sync():
+    """On CUDA, after the first two steps (which size the pair buffers of the hybrid render and of
+    the motion term), eight steps of the retrospective optimisation over a three-frame buffer run
+    with torch's sync debug mode set to raise on any host synchronisation, and every one of them
+    runs (finite terms); ``.item()`` under the same mode raises, so the mode is on."""
+    device = torch.device("cuda:0")
+    background, dynamic, buffer, cfg, generator = three_frame_buffer(device)
     static, moving = StaticMap(device), DynamicMap(device)
     static.load_state_dict({k: v.to(device) for k, v in background.state_dict().items()})
     moving.load_state_dict({k: v.to(device) for k, v in dynamic.state_dict().items()})
@@ -210,15 +218,7 @@ def test_steps_replayed_as_cuda_graphs_follow_the_eager_steps():
     of 16 eager steps on a copy of the same maps within 1e-3 (relative; atomic sums and capturable
     Adam's arithmetic differ in the last bits), and the graphs are in use."""
     device = torch.device("cuda:0")
-    background = wall()
-    cfg = DynamicConfig(iterations=0)
-    dynamic, buffer, generator = DynamicMap("cpu"), [], torch.Generator().manual_seed(0)
-    for i in range(3):
-        t = i / 15.0
-        obs, mask = observe(i, t, background, patch(torch.tensor([0.1 + 0.02 * i, 0.0, 1.5])))
-        expand_dynamic(background, dynamic, obs, T_CW, mask, t, cfg, MappingConfig(), generator)
-        buffer.append(DynamicFrame(replace(obs, rgb=obs.rgb.to(device), depth=obs.depth.to(device)),
-                                   T_CW.to(device), mask.to(device), t))
+    background, dynamic, buffer, cfg, _ = three_frame_buffer(device)
     static = StaticMap(device)
     static.load_state_dict({k: v.to(device) for k, v in background.state_dict().items()})
     results = []
