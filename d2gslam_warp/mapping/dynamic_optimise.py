@@ -302,7 +302,7 @@ class DynamicSteps:
             l_motion, motion_fits = motion_term(self._dynamic, nxt, self.motion_pairs)
             motion, fits = cfg.lambda_motion * l_motion, both(fits, motion_fits)
         terms = LossTerms(color, depth, spatial, motion)
-        ran = torch.isfinite(masked_step(self.optimiser, terms.total(), fits, self._dynamic.colors))
+        ran = masked_step(self.optimiser, terms.total(), fits, self._dynamic.colors)
         with torch.no_grad():
             self._dynamic.log_scales[:, 3].clamp_(max=self._max_log_time_scale)
         terms.keep_into(ran, self.last)

@@ -118,7 +118,9 @@ class MapSteps:
 
     def _step_on(self, kf: Keyframe) -> Tensor:
         loss, fits = mapping_loss(self._static, kf, self._cfg, self.pairs)
-        return masked_step(self.optimiser, loss, fits, self._static.colors)
+        ran = masked_step(self.optimiser, loss, fits, self._static.colors)
+        loss = loss.detach()
+        return torch.where(ran, loss, torch.full_like(loss, float("nan")))
 
 
 def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfig,
@@ -130,7 +132,7 @@ def optimise_map(static: StaticMap, keyframes: list[Keyframe], cfg: MappingConfi
     for step in range(cfg.iterations):
         if cfg.densify_every and step and step % cfg.densify_every == 0:
             steps.densify()
-        elif step % CHECK_EVERY == 0:
+        elif step and step % CHECK_EVERY == 0:
             steps.grow()
         loss = steps.step(step)
     return float("nan") if loss is None else float(loss)
@@ -163,7 +165,7 @@ def masked_step(optimiser: torch.optim.Adam, loss: Tensor, fits: Tensor | None, 
     on the device: the step is skipped (parameters, moments and step count unchanged) when the
     loss is not finite (one bad render cannot poison the map) or ``fits`` ([] bool) says its
     render lost pairs. Fused Adam skips on its ``found_inf`` flag, the one mixed-precision
-    gradient scaling sets. Returns [] the loss, NaN where the step was skipped."""
+    gradient scaling sets. Returns [] bool whether the step ran."""
     usable = torch.isfinite(loss) if fits is None else torch.isfinite(loss) & fits
     optimiser.zero_grad()
     loss.backward()
@@ -171,4 +173,4 @@ def masked_step(optimiser: torch.optim.Adam, loss: Tensor, fits: Tensor | None, 
     optimiser.step()
     with torch.no_grad():
         colors.clamp_(0.0, 1.0)
-    return torch.where(usable, loss.detach(), torch.full_like(loss.detach(), float("nan")))
+    return usable
