@@ -135,10 +135,19 @@ def connected_components(mask: Tensor, connectivity: int = 8, depth: Tensor | No
     return Components(labels.reshape(height, width), area, centroid, box)
 
 
+def label_counts(components: Components, where: Tensor) -> Tensor:
+    """[K + 1] int64: each label's pixels (0 included) where ``where`` [H, W] bool is true. One
+    weighted pass over every pixel: boolean indexing first would read its count back from the
+    device."""
+    labels = components.labels.reshape(-1).long()
+    weights = where.reshape(-1).to(torch.float64)
+    return torch.bincount(labels, weights=weights, minlength=components.count + 1).long()
+
+
 def covered_components(components: Components, region: Tensor, min_share: float) -> Tensor:
     """[K + 1] bool: label 1..K has at least ``min_share`` of its pixels in ``region`` [H, W] bool;
     label 0 False."""
-    hits = torch.bincount(components.labels.long()[region], minlength=components.count + 1).double()
+    hits = label_counts(components, region).double()
     area = torch.cat([hits.new_ones(1), components.area.double().clamp(min=1)])
     covered = hits / area >= min_share
     covered[0] = False

@@ -43,7 +43,7 @@ from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import expected_depth
 from d2gslam_warp.resolution import length_at_resolution
 from d2gslam_warp.separation.carry import Lookup, lookup
-from d2gslam_warp.separation.components import Components, connected_components, covered_components
+from d2gslam_warp.separation.components import Components, connected_components, covered_components, label_counts
 from d2gslam_warp.separation.morphology import dilate, eroded
 from d2gslam_warp.warp_interop import launch
 
@@ -79,9 +79,7 @@ class Evidence:
 
     def _counts(self, components: Components) -> tuple[Tensor, Tensor]:
         """[K + 1] int64 each component's pixels with evidence and its known pixels."""
-        labels = components.labels.long()
-        return (torch.bincount(labels[self.moving], minlength=components.count + 1),
-                torch.bincount(labels[self.known], minlength=components.count + 1))
+        return label_counts(components, self.moving), label_counts(components, self.known)
 
     @cached_property
     def _surface_counts(self) -> tuple[Tensor, Tensor]:

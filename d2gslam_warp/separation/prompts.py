@@ -9,14 +9,12 @@ the test sit on map or pose errors, or on objects that do not move.
 import torch
 from torch import Tensor
 
-from d2gslam_warp.separation.components import Components
+from d2gslam_warp.separation.components import Components, label_counts
 
 
 def touching_components(components: Components, region: Tensor) -> Tensor:
     """[K] bool components with at least one pixel in ``region`` [H, W] bool."""
-    hit = torch.zeros(components.count + 1, dtype=torch.bool, device=region.device)
-    hit[components.labels[region].long()] = True
-    return hit[1:]
+    return label_counts(components, region)[1:] > 0
 
 
 def point_prompts(coarse: Components, detector_mask: Tensor) -> Tensor:

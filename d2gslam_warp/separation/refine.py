@@ -17,7 +17,7 @@ from torch import Tensor
 from d2gslam_warp.config import SeparationConfig
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.resolution import area_at_resolution
-from d2gslam_warp.separation.components import Components, connected_components, covered_components
+from d2gslam_warp.separation.components import Components, connected_components, covered_components, label_counts
 from d2gslam_warp.separation.evidence import Evidence
 
 
@@ -86,7 +86,6 @@ def grow_prompts(points_xy: Tensor, seeds: Tensor, evidence: Evidence, depth: Te
     if not start.any():
         return torch.zeros_like(region)
     objects = connected_components(region, 4, depth, max_step, measure=False)
-    reached = torch.zeros(objects.count + 1, dtype=torch.bool, device=depth.device)
-    reached[objects.labels[start].long()] = True
+    reached = label_counts(objects, start) > 0
     reached[0] = False
     return reached[objects.labels.long()]

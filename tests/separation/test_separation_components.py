@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import DEVICES
 
-from d2gslam_warp.separation.components import Surfaces, connected_components
+from d2gslam_warp.separation.components import Surfaces, connected_components, label_counts
 
 
 def spiral(height: int, width: int) -> np.ndarray:
@@ -183,3 +183,19 @@ def test_surface_test_splits_components(device):
     assert len(pairs) == out.count == len(np.unique(reference[mask]))
     plain = connected_components(torch.from_numpy(mask), 4, torch.from_numpy(depth), 0.05).count
     assert out.count > plain + 100
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_label_counts_match_numpy_bincount_of_the_selected_labels(device):
+    """Each label's pixels within a random selection, background included, as numpy's bincount of
+    the labels at the selected pixels (OpenCV's labelling of a random mask as the labels)."""
+    rng = np.random.default_rng(3)
+    mask = rng.random((48, 64)) < 0.45
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4)
+    where = rng.random((48, 64)) < 0.3
+    components = connected_components(torch.from_numpy(mask).to(device), 4)
+    assert components.count == count - 1
+    got = label_counts(components, torch.from_numpy(where).to(device)).cpu().numpy()
+    ours = components.labels.cpu().numpy()
+    assert np.array_equal(got, np.bincount(ours[where], minlength=count))
+    assert got.sum() == where.sum() and got.dtype == np.int64
