@@ -155,7 +155,8 @@ def bench(args) -> dict:
         prepared = {name: prepare(name, args, work / "data", width, height) for name in names}
         rows, runs, counts = [], {}, {}
         for name, (data, config_file, overrides) in prepared.items():
-            config = load_config(CONFIGS / config_file, [f"run.device={args.device}", *overrides, *args.set])
+            settings = [f"run.device={args.device}", *overrides, *args.set]
+            config = load_config(CONFIGS / config_file, settings)
             if args.device.startswith("cuda"):
                 torch.cuda.init()
                 torch.cuda.reset_peak_memory_stats(torch.device(args.device))
@@ -165,8 +166,7 @@ def bench(args) -> dict:
             print(f"{name}: {metrics['frames']} frames, {rows[-1]['total_ms']:.1f} ms per frame", file=sys.stderr)
             if args.count_frames:
                 cut = [f"data.max_frames={min(args.count_frames, args.frames)}", "run.progress=false"]
-                counts[name] = count_stages(load_config(CONFIGS / config_file, [
-                    f"run.device={args.device}", *overrides, *args.set, *cut]), data)
+                counts[name] = count_stages(load_config(CONFIGS / config_file, [*settings, *cut]), data)
     finally:
         if temporary is not None:
             temporary.cleanup()
