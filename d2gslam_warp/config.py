@@ -170,12 +170,17 @@ class MappingConfig:
                                  "640x480; scaled with the image area, at least 1).", 128)
     iterations: int = doc("Optimisation steps after each new keyframe.", 150)
     densify_every: int = doc("Every this many of those steps (before the last), Gaussians are added at the new "
-                             "keyframe's under-fit pixels (see densify_error); 0: never.", 50)
+                             "keyframe's under-fit pixels and coarse Gaussians there are split (see densify_error, "
+                             "split_pixels); 0: never.", 50)
     densify_error: float = doc("A static pixel with valid depth is under-fit when the render's colour differs "
                                "from the keyframe's by more than this (mean absolute error over the channels, "
                                "colours in [0, 1]).", 0.05)
     densify_downsample: int = doc("Keep one pixel in this many of the under-fit pixels (at 640x480; scaled with "
                                   "the image area, at least 1).", 4)
+    split_pixels: float = doc("At each densification, a Gaussian seen by the new keyframe whose largest std-dev "
+                              "spans more than this many pixels (at 640x480; scaled with the image size) and that "
+                              "lies on under-fit pixels (half of the square around its centre, as wide as this) is "
+                              "split in two narrower ones; 0: no splitting.", 4.0)
     window: int = doc("Earlier keyframes sampled with the new one during those steps.", 8)
     keyframe_translation: float = doc("New keyframe when the camera moved this far from the last one, metres.",
                                       0.05)
@@ -327,6 +332,15 @@ class DynamicConfig:
     crop_margin: int = doc("The retrospective optimisation renders each frame over the bounding box of its "
                            "moving pixels grown by this many pixels (at least 16 x 16), not the whole image "
                            "(-1: the whole image).", -1)
+    preserve_background: bool = doc("Outside each buffer frame's moving region (its motion mask grown by "
+                                    "background_margin), the retrospective optimisation fits the render of both "
+                                    "maps to the static map's own render instead of the frame: dynamic Gaussians "
+                                    "that change the image there are pulled back, and none is fitted to the static "
+                                    "map's errors on the background. Off: the whole frame is the target, as in the "
+                                    "paper.", True)
+    background_margin: int = doc("Pixels around the motion mask (at 640x480; scaled with the image size) that still "
+                                 "compare with the frame under preserve_background: the mixed pixels along a "
+                                 "mover's outline.", 4)
     cuda_graphs: bool = doc("Replay the retrospective optimisation's steps as CUDA graphs (one for the current "
                             "frame, one for replayed frames; captured after two eager steps of each). CUDA and "
                             "crop_margin -1 only: otherwise the steps run as they are.", False)
@@ -517,7 +531,7 @@ def validate_optimisation(config: Config) -> None:
         ("tracking", ("min_alpha",), lambda v: 0 <= v < 1, "must be in [0, 1)"),
         ("mapping", ("init_downsample", "expand_downsample", "densify_downsample", "keyframe_every", "max_gaussians"),
          lambda v: v >= 1, "must be >= 1"),
-        ("mapping", ("iterations", "densify_every", "densify_error", "window", "keyframe_translation",
+        ("mapping", ("iterations", "densify_every", "densify_error", "split_pixels", "window", "keyframe_translation",
                      "keyframe_rotation", "new_surface_margin",
                      "lambda_color", "lambda_depth", "lr_means", "lr_scales", "lr_rotation", "lr_opacity",
                      "lr_color", "prune_opacity"), lambda v: v >= 0, "must be >= 0"),
@@ -543,6 +557,7 @@ def validate_optimisation(config: Config) -> None:
         ("dynamic", ("knn_k", "spatial_neighbours"), lambda v: 1 <= v <= 32, "must be in [1, 32]"),
         ("dynamic", ("max_gaussians", "replay_frames", "new_downsample"), lambda v: v >= 1, "must be >= 1"),
         ("dynamic", ("crop_margin",), lambda v: v >= -1, "must be >= 0, or -1 (the whole image)"),
+        ("dynamic", ("background_margin",), lambda v: v >= 0, "must be >= 0"),
         ("dynamic", ("iterations", "lambda_color", "lambda_depth", "lambda_spatial", "lambda_motion", "lr_means",
                      "lr_time", "lr_scales", "lr_rotation", "lr_opacity", "lr_color", "prune_opacity"),
          lambda v: v >= 0, "must be >= 0"),

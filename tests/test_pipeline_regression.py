@@ -26,7 +26,13 @@ scores changed in the last digits (the synthetic mover run: 3695 -> 3700 static 
 whole-image PSNR 22.31 -> 22.38 dB), and again when the tracker's depth levels (halved depths,
 points and normals) became Warp kernels: their float32 arithmetic rounds differently from the
 torch ops', which moved the trajectories by at most 0.04 mm with the masks unchanged (the
-synthetic mover run: 3700 -> 3696 static Gaussians, ATE 0.1678 -> 0.1675 cm).
+synthetic mover run: 3700 -> 3696 static Gaussians, ATE 0.1678 -> 0.1675 cm), and again when the
+retrospective optimisation came to fit the background outside the moving regions to the static
+map's render (``dynamic.preserve_background``): the synthetic mover run's trajectory and masks
+unchanged, 1858 -> 1860 dynamic Gaussians, whole-image PSNR 22.38 -> 22.18 dB, moving 20.76 ->
+20.50 dB; the TUM run's trajectory and masks unchanged, its PSNR over the pixels it masked 23.64
+-> 23.14 dB; the static demo unchanged bit for bit (these runs take too few mapping steps to densify,
+so the splitting added at the same time does not enter them).
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

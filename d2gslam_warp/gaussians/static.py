@@ -6,9 +6,12 @@ import torch
 from torch import Tensor
 
 from d2gslam_warp.gaussians.parameters import GaussianParameters
-from d2gslam_warp.geometry.rotation import matrix_to_quat, quat_multiply
+from d2gslam_warp.geometry.rotation import matrix_to_quat, quat_multiply, quat_to_matrix
 from d2gslam_warp.render import STATIC_SHAPES
 from d2gslam_warp.render.types import StaticGaussians
+
+SPLIT_SHRINK = 1.6
+"""A split Gaussian's children are this many times narrower (3D Gaussian splatting's factor)."""
 
 
 class StaticMap(GaussianParameters):
@@ -70,6 +73,27 @@ class StaticMap(GaussianParameters):
             quats[moved] = quat_multiply(matrix_to_quat(M[:, :3, :3]), quats[moved])
         self.means, self.quats = means.requires_grad_(True), quats.requires_grad_(True)
         return int(moved.sum())
+
+    def split(self, mask: Tensor, children: int, generator: torch.Generator) -> int:
+        """Replace each Gaussian where ``mask`` [N] bool holds by ``children`` drawn from it: each
+        child's mean a sample of the parent's distribution, its standard deviations the parent's
+        divided by ``SPLIT_SHRINK``, its rotation, opacity, colour and anchor the parent's (a
+        Gaussian too coarse for the texture it covers, as in 3D Gaussian splatting's densification).
+        ``generator``: random source (CPU) of the samples. Returns how many Gaussians were split."""
+        if not bool(mask.any()):
+            return 0
+        parent = self.take(mask)
+        n = parent["means"].shape[0]
+        noise = torch.randn((children, n, 3), generator=generator).to(self.device)
+        offsets = (quat_to_matrix(parent["quats"]) @ (parent["log_scales"].exp() * noise)[..., None])[..., 0]
+
+        def repeated(t: Tensor) -> Tensor:
+            return t.expand(children, *t.shape).reshape(children * n, *t.shape[1:])
+
+        self.append({"means": (parent["means"] + offsets).reshape(children * n, 3),
+                     "log_scales": repeated(parent["log_scales"]) - math.log(SPLIT_SHRINK),
+                     **{name: repeated(parent[name]) for name in ("quats", "opacity_logits", "colors", "anchor")}})
+        return n
 
     def prune(self, min_opacity: float, max_scale: float) -> int:
         """Remove nearly transparent and oversized Gaussians; returns how many were removed."""

@@ -18,6 +18,12 @@ static and dynamic Gaussians together at that frame's pose and time, and minimis
   colour on its moving pixels (L1). For the current frame the next frame is not known yet, so
   the term applies to replayed frames only.
 
+With ``dynamic.preserve_background`` (the default), the targets of each buffer frame outside its
+moving region (the motion mask grown by ``dynamic.background_margin`` pixels) are the static map's
+own render of that frame, not the frame (``preserved``): the static map is held fixed, so there the
+dynamic Gaussians can only be fitted to change nothing. Without it, they are also fitted to what
+the static map gets wrong around the mover, and spread over the background.
+
 With ``dynamic.crop_margin`` at 0 or more, each frame is rendered and compared over the bounding
 box of its moving pixels grown by that margin, not the whole image (``frame_view``; the static map
 is fixed, so outside the box only dynamic Gaussians that stray there go unseen).
@@ -34,7 +40,7 @@ invisible Gaussian at full step size). After every step the temporal scale is cl
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -46,9 +52,12 @@ from d2gslam_warp.gaussians.dynamic import DynamicMap
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.neighbours import Neighbours, radius_neighbours
 from d2gslam_warp.losses import color_loss, depth_l1
+from d2gslam_warp.mapping.keyframes import COVERED_ALPHA
 from d2gslam_warp.mapping.optimise import CHECK_EVERY, adam, masked_step, replayed
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import Camera, PairBuffer, StaticGaussians, detached, render, slice_dynamic
+from d2gslam_warp.resolution import length_at_resolution
+from d2gslam_warp.separation.morphology import dilate
 
 
 @dataclass
@@ -79,8 +88,9 @@ class FrameView:
 
     Attributes:
         camera: the renderer's camera of the window.
-        rgb: [h, w, 3] float32 the frame's colour in the window, [0, 1].
-        depth: [h, w] float32 its depth, metres (0: invalid).
+        rgb: [h, w, 3] float32 the target colour in the window, [0, 1]: the frame's (outside the
+            moving region, the static map's render of it in a ``preserved`` view).
+        depth: [h, w] float32 the target depth, metres (0: invalid): the frame's (likewise).
         moving: [h, w] bool its motion mask.
         time: the frame's time, seconds since the first frame (a [1] tensor in the fixed views a
             CUDA graph reads).
@@ -116,6 +126,20 @@ def frame_view(frame: DynamicFrame, margin: int) -> FrameView:
         return FrameView(camera, obs.rgb[y0:y1, x0:x1], obs.depth[y0:y1, x0:x1], frame.moving[y0:y1, x0:x1],
                          frame.time)
     return FrameView(obs.camera(frame.T_cw), obs.rgb, obs.depth, frame.moving, frame.time)
+
+
+def preserved(view: FrameView, static: StaticGaussians, margin: int) -> FrameView:
+    """``view`` with targets that keep the background as the static map renders it: outside its
+    moving region (the motion mask grown by ``margin`` pixels) the colour is the render of
+    ``static`` (held fixed) and the depth that render's expected depth where it covers the pixel
+    (alpha above ``COVERED_ALPHA``), else invalid."""
+    with torch.no_grad():
+        backdrop = render(view.camera, static)
+    region = dilate(view.moving, margin)
+    covered = backdrop.alpha > COVERED_ALPHA
+    depth = torch.where(covered, backdrop.expected_depth(), torch.zeros_like(view.depth))
+    return replace(view, rgb=torch.where(region[..., None], view.rgb, backdrop.color),
+                   depth=torch.where(region, view.depth, depth))
 
 
 @dataclass
@@ -247,6 +271,10 @@ class DynamicSteps:
         self._handles = hold_fixed(dynamic.parameters(), active_in_buffer(dynamic, frames, cfg.active_weight))
         self._max_log_time_scale = math.log(cfg.max_time_sigma)
         self._views = [frame_view(frame, cfg.crop_margin) for frame in buffer]
+        if cfg.preserve_background:
+            k = buffer[-1].obs.intrinsics
+            margin = length_at_resolution(cfg.background_margin, k.width, k.height)
+            self._views = [preserved(view, self._fixed, margin) for view in self._views]
         self.hybrid_pairs, self.motion_pairs = PairBuffer(), PairBuffer()
         nan = torch.full((), float("nan"), device=dynamic.device)
         self.last = LossTerms(*(nan.clone() for _ in range(4)))

@@ -2,6 +2,7 @@
 the map under-fits a keyframe (densification)."""
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from d2gslam_warp.config import MappingConfig
@@ -10,7 +11,7 @@ from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 from d2gslam_warp.render.types import RenderOutput
-from d2gslam_warp.resolution import area_at_resolution
+from d2gslam_warp.resolution import area_at_resolution, scale_to_resolution
 
 
 def add_pixels(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample: int,
@@ -84,14 +85,55 @@ def underfit_pixels(rendered: RenderOutput, obs: Observation, static_pixels: Ten
     return underfit if static_pixels is None else underfit & static_pixels
 
 
+def coarse_on_underfit(static: StaticMap, rendered: RenderOutput, obs: Observation, T_cw: Tensor, underfit: Tensor,
+                       min_pixels: float, margin: float) -> Tensor:
+    """[N] bool: the Gaussians too coarse for where they lie, by a keyframe's render.
+
+    A Gaussian is coarse when its centre projects into the image at ``T_cw`` [4, 4] (world-to-
+    camera) in front of the rendered surface or within ``margin`` metres behind it (it is seen),
+    its largest standard deviation spans more than ``min_pixels`` pixels there, and at least half
+    of the pixels of the square around its centre pixel (side ``2 round(min_pixels) + 1``) are
+    ``underfit`` ([H, W] bool).
+    """
+    k = obs.intrinsics
+    with torch.no_grad():
+        p = static.means.detach() @ T_cw[:3, :3].T + T_cw[:3, 3]
+        z = p[:, 2]
+        ahead = z > k.near
+        zs = torch.where(ahead, z, torch.ones_like(z))
+        u = torch.round(k.fx * p[:, 0] / zs + k.cx).long()
+        v = torch.round(k.fy * p[:, 1] / zs + k.cy).long()
+        inside = ahead & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+        u, v = u.clamp(0, k.width - 1), v.clamp(0, k.height - 1)
+        radius = max(1, round(min_pixels))
+        share = F.avg_pool2d(underfit[None, None].float(), 2 * radius + 1, stride=1, padding=radius,
+                             count_include_pad=False)[0, 0]
+        seen = z <= rendered.expected_depth()[v, u] + margin
+        wide = static.log_scales.detach().exp().amax(dim=1) * (0.5 * (k.fx + k.fy)) / zs > min_pixels
+        return inside & seen & wide & (share[v, u] >= 0.5)
+
+
+def at_most(mask: Tensor, limit: int, generator: torch.Generator) -> Tensor:
+    """[N] bool ``mask`` [N] bool, or a random ``limit`` of its set entries when it has more."""
+    chosen = torch.nonzero(mask).flatten()
+    if len(chosen) <= limit:
+        return mask
+    keep = chosen[torch.randperm(len(chosen), generator=generator)[:max(0, limit)].to(mask.device)]
+    return torch.zeros_like(mask).index_fill_(0, keep, True)
+
+
 def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Tensor | None, cfg: MappingConfig,
             generator: torch.Generator, anchor: int = -1) -> int:
-    """Add Gaussians at a share of a keyframe's under-fit pixels (:func:`underfit_pixels`).
+    """Split the Gaussians too coarse for a keyframe's under-fit pixels (:func:`underfit_pixels`)
+    and add new ones at a share of those pixels.
 
-    Texture finer than the spacing of the seeded Gaussians cannot be fitted by optimisation alone:
-    the new Gaussians, one per ``cfg.densify_downsample`` under-fit pixels at 640x480 (scaled with
-    the image area), sit on the observed surface with the pixel's colour, and are sized for that
-    finer spacing (:func:`add_at_rate`).
+    Texture finer than the spacing of the seeded Gaussians cannot be fitted by optimisation alone.
+    A Gaussian wider than ``cfg.split_pixels`` (at 640x480, scaled with the image size) on
+    under-fit pixels (:func:`coarse_on_underfit`) is split in two narrower ones
+    (:meth:`StaticMap.split`; a random subset of them when the size cap ``cfg.max_gaussians``
+    leaves less room). New Gaussians, one per ``cfg.densify_downsample`` under-fit pixels
+    at 640x480 (scaled with the image area), sit on the observed surface with the pixel's colour,
+    and are sized for that finer spacing (:func:`add_at_rate`).
 
     Args:
         static: the map to extend.
@@ -103,12 +145,19 @@ def densify(static: StaticMap, obs: Observation, T_cw: Tensor, static_pixels: Te
         anchor: the keyframe's index (the new Gaussians' anchor; -1: none).
 
     Returns:
-        The number of Gaussians added.
+        The number of Gaussians split or added.
     """
     with torch.no_grad():
         rendered = render(obs.camera(T_cw), static.gaussians())
     candidates = underfit_pixels(rendered, obs, static_pixels, cfg.densify_error)
-    return add_at_rate(static, obs, se3_inverse(T_cw), candidates, cfg.densify_downsample, cfg, generator, anchor)
+    split = 0
+    if cfg.split_pixels > 0:
+        k = obs.intrinsics
+        min_pixels = cfg.split_pixels * scale_to_resolution(k.width, k.height)
+        coarse = coarse_on_underfit(static, rendered, obs, T_cw, candidates, min_pixels, cfg.new_surface_margin)
+        split = static.split(at_most(coarse, cfg.max_gaussians - len(static), generator), 2, generator)
+    return split + add_at_rate(static, obs, se3_inverse(T_cw), candidates, cfg.densify_downsample, cfg, generator,
+                               anchor)
 
 
 def add_at_rate(static: StaticMap, obs: Observation, T_wc: Tensor, candidates: Tensor, downsample_640: int,

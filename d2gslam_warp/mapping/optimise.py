@@ -5,9 +5,9 @@ up to ``window`` earlier keyframes (alternating: the new keyframe every other st
 earlier one otherwise) and minimises ``lambda_c L_c + lambda_d L_d`` with
 ``L_c = (1 - w) L1 + w (1 - SSIM)`` (w = ssim_weight) and ``L_d`` the L1 of the rendered expected
 depth over valid pixels, both over the keyframe's static pixels only. Learning rates per parameter
-group from the config. Every ``densify_every`` steps (before the last) the new keyframe's
-under-fit pixels receive new Gaussians (``expansion.densify``) and the optimiser starts afresh
-over the grown map.
+group from the config. Every ``densify_every`` steps (before the last) the coarse Gaussians on the
+new keyframe's under-fit pixels are split and those pixels receive new Gaussians
+(``expansion.densify``), and the optimiser starts afresh over the grown map.
 
 The steps between read nothing back from the device (``MapSteps.step``): the renders share a
 pair buffer (``render/pairs.py``) sized by the first, a step whose loss is not finite or whose

@@ -1,9 +1,12 @@
-"""The static map's anchors: Gaussians that follow their keyframe render as before from the moved camera."""
+"""The static map's anchors (Gaussians that follow their keyframe render as before from the moved camera) and splits."""
+
+import math
 
 import torch
 
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.geometry.rotation import quat_to_matrix
 from d2gslam_warp.geometry.se3 import se3_exp, se3_inverse
 from d2gslam_warp.render import Camera, render
 
@@ -64,3 +67,29 @@ def test_followers_render_from_the_moved_keyframe_as_before():
     assert (after.color - before.color).abs().max() < 1e-4
     assert (after.alpha - before.alpha).abs().max() < 1e-4
     assert torch.equal(static.means.detach()[static.anchor == -1], unanchored)
+
+
+def test_split_children_are_drawn_from_the_parent_and_narrower():
+    """4000 children of one rotated anisotropic Gaussian: their means' sample mean and covariance
+    match the parent's mean and ``R S^2 R^T`` (sampling error: 4 standard errors, 10 %), their
+    std-devs are the parent's / 1.6 with its rotation, opacity, colour and anchor; the other
+    Gaussians are untouched."""
+    static = anchored_map()
+    before = {name: value.detach().clone() for name, value in static.state_dict().items()}
+    chosen = torch.zeros(90, dtype=torch.bool)
+    chosen[7] = True
+    assert static.split(chosen, 4000, torch.Generator().manual_seed(0)) == 1
+    assert len(static) == 89 + 4000
+    for name, value in static.state_dict().items():
+        assert torch.equal(value[:89], before[name][~chosen]), name
+    children = {name: value[89:] for name, value in static.state_dict().items()}
+    parent = {name: value[7] for name, value in before.items()}
+    R = quat_to_matrix(parent["quats"].double())
+    cov = R @ torch.diag(parent["log_scales"].double().exp() ** 2) @ R.T
+    samples = children["means"].double()
+    spread = cov.diagonal().sqrt()
+    assert ((samples.mean(0) - parent["means"].double()).abs() < 4 * spread / 4000 ** 0.5).all()
+    assert torch.allclose(torch.cov(samples.T), cov, atol=0.1 * float(cov.diagonal().max()))
+    assert torch.allclose(children["log_scales"], (parent["log_scales"] - math.log(1.6)).expand(4000, 3))
+    for name in ("quats", "opacity_logits", "colors", "anchor"):
+        assert torch.equal(children[name], parent[name].expand_as(children[name])), name

@@ -14,6 +14,7 @@ from d2gslam_warp.mapping.dynamic_expansion import expand_dynamic
 from d2gslam_warp.mapping.dynamic_optimise import DynamicFrame, DynamicSteps, frame_view, optimise_dynamic
 from d2gslam_warp.mapping.dynamic_stage import DynamicMappingStage
 from d2gslam_warp.render import render
+from d2gslam_warp.separation.morphology import dilate
 
 
 def test_static_gaussians_on_a_moving_object_are_converted_not_duplicated():
@@ -238,3 +239,34 @@ def test_steps_replayed_as_cuda_graphs_follow_the_eager_steps():
     assert math.isfinite(graph_loss) and abs(graph_loss - eager_loss) <= 1e-3 * abs(eager_loss)
     for name, value in graph.items():
         torch.testing.assert_close(value, eager[name], rtol=1e-3, atol=1e-5, msg=name)
+
+
+@pytest.mark.parametrize("preserve", [True, False])
+def test_preserved_background_keeps_dynamic_gaussians_on_the_mover(preserve):
+    """The static map gets the wall's colour wrong (+0.4) within 0.3 m of a patch moving across it,
+    4 frames: with ``preserve_background`` the dynamic Gaussians render nothing outside the motion
+    mask grown by 2 pixels (alpha below 1e-3 everywhere there), and the render of both maps equals
+    the static map's there; without it they spread over the badly mapped wall around the patch
+    (the case the restriction is for: the test can tell the two apart)."""
+    truth, mapped = wall(), wall()
+    with torch.no_grad():
+        near = (mapped.means[:, :2] / 2.0 - torch.tensor([0.15, 0.0])).norm(dim=1) < 0.3
+        mapped.colors[near] = (mapped.colors[near] + 0.4).clamp(0, 1)
+    cfg = DynamicConfig(iterations=60, preserve_background=preserve)
+    dynamic, buffer, generator = DynamicMap("cpu"), [], torch.Generator().manual_seed(0)
+    for i in range(4):
+        t = i / 15.0
+        obs, mask = observe(i, t, truth, patch(torch.tensor([0.1 + 0.03 * i, 0.0, 1.5])))
+        expand_dynamic(mapped, dynamic, obs, T_CW, mask, t, cfg, MappingConfig(), generator)
+        buffer.append(DynamicFrame(obs, T_CW, mask, t))
+        optimise_dynamic(mapped, dynamic, buffer, cfg, 0.2, generator)
+    outside = ~dilate(mask, 2)
+    with torch.no_grad():
+        alone = render(obs.camera(T_CW), None, dynamic.gaussians(), t).alpha[outside]
+        both = render(obs.camera(T_CW), mapped.gaussians(), dynamic.gaussians(), t).color[outside]
+        static = render(obs.camera(T_CW), mapped.gaussians()).color[outside]
+    if preserve:
+        assert float(alone.max()) < 1e-3
+        assert float((both - static).abs().max()) < 1e-3
+    else:
+        assert float(alone.max()) > 0.3 and float((both - static).abs().mean()) > 0.01

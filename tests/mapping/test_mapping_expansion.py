@@ -2,13 +2,14 @@
 and which as under-fit (densification)."""
 
 import numpy as np
+import pytest
 import torch
 
 from d2gslam_warp.config import load_config
 from d2gslam_warp.gaussians.static import StaticMap
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.rotation import quat_to_matrix
-from d2gslam_warp.mapping.expansion import add_pixels, densify, unobserved_pixels
+from d2gslam_warp.mapping.expansion import add_pixels, coarse_on_underfit, densify, unobserved_pixels
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import render
 from d2gslam_warp.render.types import RenderOutput
@@ -109,7 +110,7 @@ def striped_frame() -> Observation:
 def test_densify_adds_a_gaussian_at_every_underfit_static_pixel():
     """With a downsample of 1 every under-fit pixel (render colour off by more than densify_error,
     checked here in numpy) that is static and has depth gets one Gaussian on the observed surface
-    with its colour, and no other pixel does."""
+    with its colour, and no other pixel does (no splitting here)."""
     obs = striped_frame()
     static = StaticMap("cpu")
     add_pixels(static, obs, torch.eye(4), obs.depth > 0, 9, 0.5, torch.Generator().manual_seed(0))
@@ -121,7 +122,8 @@ def test_densify_adds_a_gaussian_at_every_underfit_static_pixel():
     error = np.abs(color - obs.rgb.numpy()).mean(axis=-1)
     expected = (error > 0.1) & (obs.depth.numpy() > 0) & static_pixels.numpy()
     assert 100 < expected.sum() < expected.size - 100  # the check below has both kinds of pixel
-    cfg = load_config(None, ["mapping.densify_error=0.1", "mapping.densify_downsample=1"]).mapping
+    cfg = load_config(None, ["mapping.densify_error=0.1", "mapping.densify_downsample=1",
+                             "mapping.split_pixels=0"]).mapping
     added = densify(static, obs, torch.eye(4), static_pixels, cfg, torch.Generator().manual_seed(1))
     assert added == len(static) - seeded == expected.sum()
     means = static.means[seeded:].detach().numpy()
@@ -134,10 +136,38 @@ def test_densify_adds_a_gaussian_at_every_underfit_static_pixel():
     np.testing.assert_allclose(static.colors[seeded:].detach().numpy(), obs.rgb.numpy()[v, u], atol=1e-6)
 
 
-def test_densify_respects_the_size_cap():
+@pytest.mark.parametrize("split_pixels", [0.0, 4.0])
+def test_densify_respects_the_size_cap(split_pixels):
+    """Splitting (each split adds one Gaussian) and new Gaussians together stay within the cap."""
     obs = striped_frame()
     static = StaticMap("cpu")
     add_pixels(static, obs, torch.eye(4), obs.depth > 0, 9, 0.5, torch.Generator().manual_seed(0))
-    cfg = load_config(None, ["mapping.densify_downsample=1", f"mapping.max_gaussians={len(static) + 25}"]).mapping
+    cap = len(static) + 25
+    cfg = load_config(None, ["mapping.densify_downsample=1", f"mapping.max_gaussians={cap}",
+                             f"mapping.split_pixels={split_pixels}"]).mapping
     assert densify(static, obs, torch.eye(4), None, cfg, torch.Generator()) == 25
+    assert len(static) == cap
     assert densify(static, obs, torch.eye(4), None, cfg, torch.Generator()) == 0
+
+
+def test_coarse_gaussians_are_the_wide_seen_ones_on_underfit_pixels():
+    """A fronto-parallel surface rendered at 2 m (fx 40: 0.05 m spans 1 pixel) with an under-fit
+    block; with 2 pixels the threshold, only the Gaussian that is wide (0.2 m std-dev, 4 pixels),
+    in the block and on the surface is coarse: not the same one off the block, a narrow one in
+    it, a wide one 0.5 m behind the surface, one outside the image or one behind the camera."""
+    k = Intrinsics(fx=40.0, fy=40.0, cx=23.5, cy=15.5, width=48, height=32)
+    obs = Observation(0, 0.0, torch.zeros(32, 48, 3), torch.full((32, 48), 2.0), k)
+    rendered = RenderOutput(torch.zeros(32, 48, 3), torch.full((32, 48), 2.0), torch.ones(32, 48))
+    underfit = torch.zeros(32, 48, dtype=torch.bool)
+    underfit[4:20, 4:20] = True
+
+    def at(u: float, v: float, z: float) -> list[float]:
+        return [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z]
+
+    means = torch.tensor([at(12, 12, 2.0), at(35, 12, 2.0), at(12, 12, 2.0), at(12, 12, 2.5), at(60, 12, 2.0),
+                          [0.0, 0.0, -2.0]])
+    sigmas = torch.tensor([0.2, 0.2, 0.02, 0.2, 0.2, 0.2])
+    static = StaticMap("cpu")
+    static.add(means, sigmas, torch.full((6, 3), 0.5), 0.5)
+    coarse = coarse_on_underfit(static, rendered, obs, torch.eye(4), underfit, 2.0, 0.1)
+    assert coarse.tolist() == [True, False, False, False, False, False]
