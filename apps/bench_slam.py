@@ -19,8 +19,9 @@ Variants (``--variant "NAME KEY=VALUE ..."``, repeatable; ``--ablation`` for the
 :data:`ABLATION`) run every sequence again with their overrides on top of ``--set``, and
 ``--repeat N`` runs each with ``run.seed`` 0..N-1, so that a difference between variants can be
 read against the spread between seeds. A second table gives each run's image quality (whole-image
-and moving-region PSNR and SSIM, keyframe PSNR of the static map) with its map sizes, ATE and mask
-IoU; with repeats, a third gives each variant's mean and spread (largest minus smallest).
+and moving-region PSNR and SSIM, keyframe PSNR of the static map, the dynamic map's alpha on the
+background) with its map sizes, ATE and mask IoU; with repeats, a third gives each variant's mean
+and spread (largest minus smallest).
 
 Then (``--count-frames``, 0 to skip) each sequence's first frames run again under torch's
 profiler, for a second table: per stage and frame (frames 2..K), the optimisation steps (tracking:
@@ -77,10 +78,11 @@ ABLATION = {
 }
 """``--ablation``: variant name -> its overrides."""
 QUALITY = {"psnr_db": "render_psnr_db", "ssim": "render_ssim", "moving_psnr_db": "render_dynamic_psnr_db",
-           "moving_ssim": "render_dynamic_ssim", "keyframe_psnr_db": "keyframe_psnr_db"}
+           "moving_ssim": "render_dynamic_ssim", "keyframe_psnr_db": "keyframe_psnr_db",
+           "background_dynamic_alpha": "render_background_dynamic_alpha"}
 """Row key -> ``metrics.json`` key of the image-quality scores."""
-SUMMARY = ("psnr_db", "ssim", "moving_psnr_db", "moving_ssim", "keyframe_psnr_db", "ate_cm", "mask_iou",
-           "dynamic_gaussians", "total_ms")
+SUMMARY = ("psnr_db", "ssim", "moving_psnr_db", "moving_ssim", "keyframe_psnr_db", "background_dynamic_alpha",
+           "ate_cm", "mask_iou", "dynamic_gaussians", "total_ms")
 """Row keys averaged over the seeds of a variant."""
 
 
@@ -250,12 +252,13 @@ def print_table(result: dict) -> None:
     t = result["targets"]
     print(f"targets at 640x480 on an H100: total <= {t['total_ms']:.0f} ms, separation <= {t['separation_ms']:.0f} ms")
     print("\nimage quality of every frame rendered from the final maps (moving: over the ground-truth masks); "
-          "keyframe PSNR of the static map alone")
+          "keyframe PSNR of the static map alone; bg alpha: the dynamic map's alpha alone on the background")
     head = ["sequence", "variant", "seed", "PSNR dB", "SSIM", "moving PSNR", "moving SSIM", "keyframe PSNR",
-            "Gaussians", "dynamic G", "ATE cm", "mask IoU"]
+            "bg alpha", "Gaussians", "dynamic G", "ATE cm", "mask IoU"]
     print_rows(head, ([r["sequence"], r["variant"], str(r["seed"]), cell(r["psnr_db"], 2), cell(r["ssim"], 3),
                        cell(r["moving_psnr_db"], 2), cell(r["moving_ssim"], 3), cell(r["keyframe_psnr_db"], 2),
-                       str(r["gaussians"]), str(r["dynamic_gaussians"]), cell(r["ate_cm"], 2), cell(r["mask_iou"], 3)]
+                       cell(r["background_dynamic_alpha"], 4), str(r["gaussians"]), str(r["dynamic_gaussians"]),
+                       cell(r["ate_cm"], 2), cell(r["mask_iou"], 3)]
                       for r in result["rows"]))
     if len(result["seeds"]) > 1:
         print_summary(summarise(result["rows"]), len(result["seeds"]))
@@ -289,7 +292,8 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 def print_summary(summary: list[dict], seeds: int) -> None:
     print(f"\nmean (spread: largest minus smallest) over {seeds} seeds")
-    digits = {"ssim": 3, "moving_ssim": 3, "mask_iou": 3, "dynamic_gaussians": 0, "total_ms": 0}
+    digits = {"ssim": 3, "moving_ssim": 3, "mask_iou": 3, "background_dynamic_alpha": 4, "dynamic_gaussians": 0,
+              "total_ms": 0}
 
     def both(value, key):
         d = digits.get(key, 2)

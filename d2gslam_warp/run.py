@@ -40,7 +40,7 @@ from d2gslam_warp.data.tum import intrinsics_json
 from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.masks import mask_scores, mean_mask_scores
-from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores, render_quality
+from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores, render_quality, spread_on_background
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
@@ -54,10 +54,14 @@ from d2gslam_warp.pipeline_view import PipelineView
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import render
 from d2gslam_warp.report import FrameStats
+from d2gslam_warp.resolution import length_at_resolution
 from d2gslam_warp.run_summary import MaskTally, memory_timeline, timing_summary
 from d2gslam_warp.timing import peak_memory
 from d2gslam_warp.warp_interop import load_kernels
 
+BACKGROUND_MARGIN = 4
+"""The background whose dynamic-map cover ``metrics.json`` reports starts this many pixels (at
+640x480; scaled with the image size, at least 1) outside the moving region."""
 
 def check_output_dir(out: Path) -> None:
     """Refuse an output folder that already holds files, so no earlier result is overwritten."""
@@ -100,22 +104,30 @@ def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
 def reconstruction_quality(view: PipelineView, sequence: Sequence, poses_wc: np.ndarray, masks: MaskStore,
                            device: torch.device, progress: bool) -> dict:
     """Mean PSNR/SSIM of every frame rendered from the final static and dynamic maps at its pose
-    and time (``eval/reconstruction.py``); the moving region is the ground-truth mask where the data
-    has one, else the frame's estimated mask."""
+    and time (``eval/reconstruction.py``), and the mean alpha of the dynamic map alone on the
+    background (outside the moving region grown by ``BACKGROUND_MARGIN``; 0 without a dynamic
+    map); the moving region is the ground-truth mask where the data has one, else the frame's
+    estimated mask."""
     static = view.static_gaussians()
     dynamic = view.dynamic_map() if view.dynamic_gaussians else None
-    scores, truth_regions = [], 0
+    k = sequence.intrinsics
+    margin = max(1, length_at_resolution(BACKGROUND_MARGIN, k.width, k.height))
+    scores, spreads, truth_regions = [], [], 0
     for i, frame in enumerate(track(sequence, len(sequence), "rendering frames", enabled=progress)):
         obs = Observation.from_frame(frame, sequence.intrinsics, device)
         T_cw = se3_inverse(torch.as_tensor(poses_wc[i], dtype=torch.float32, device=device))
+        t = view.time_of(obs.timestamp)
         with torch.no_grad():
-            out = render(obs.camera(T_cw), static, dynamic, view.time_of(obs.timestamp))
+            out = render(obs.camera(T_cw), static, dynamic, t)
+            alone = None if dynamic is None else render(obs.camera(T_cw), None, dynamic, t).alpha
         if frame.motion_mask_gt is not None:
             region, truth_regions = torch.from_numpy(frame.motion_mask_gt).to(device), truth_regions + 1
         else:
             region = torch.from_numpy(masks.read(i)).to(device)
         scores.append(frame_scores(out.color, obs.rgb, region))
+        spreads.append(0.0 if alone is None else spread_on_background(alone, region, margin))
     result = mean_scores(scores)
+    result["render_background_dynamic_alpha"] = statistics.fmean(spreads)
     result["render_region"] = "ground-truth masks" if truth_regions == len(sequence) else "estimated masks"
     return result
 

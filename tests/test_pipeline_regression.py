@@ -32,7 +32,8 @@ map's render (``dynamic.preserve_background``): the synthetic mover run's trajec
 unchanged, 1858 -> 1860 dynamic Gaussians, whole-image PSNR 22.38 -> 22.18 dB, moving 20.76 ->
 20.50 dB; the TUM run's trajectory and masks unchanged, its PSNR over the pixels it masked 23.64
 -> 23.14 dB; the static demo unchanged bit for bit (these runs take too few mapping steps to densify,
-so the splitting added at the same time does not enter them).
+so the splitting added at the same time does not enter them), and once more when metrics.json
+gained ``render_background_dynamic_alpha``, every other value unchanged bit for bit.
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

@@ -91,3 +91,4 @@ def test_separation_writes_the_masks_it_used(mover_synthetic, tmp_path):
     assert len(dynamic) == metrics["dynamic_gaussians"] > 0
     assert metrics["render_region"] == "ground-truth masks" and metrics["render_dynamic_frames"] > 0
     assert 10.0 < metrics["render_dynamic_psnr_db"] < 60.0 and 10.0 < metrics["render_psnr_db"] < 60.0
+    assert 0.0 <= metrics["render_background_dynamic_alpha"] < 1.0

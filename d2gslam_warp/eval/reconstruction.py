@@ -1,7 +1,7 @@
 """How well the final maps reproduce the input frames: PSNR and SSIM of every frame rendered
 (static and dynamic Gaussians at the frame's estimated pose and time) against its colour image,
 over the whole image, over the frame's moving region and over the rest of the image (its static
-region)."""
+region); and how far the dynamic map alone covers the background."""
 
 import math
 import statistics
@@ -13,6 +13,7 @@ from d2gslam_warp.eval.image import psnr, ssim_masked
 from d2gslam_warp.losses import depth_l1, ssim
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render import StaticGaussians, render
+from d2gslam_warp.separation.morphology import dilate
 
 KEYS = ("psnr_db", "ssim", "dynamic_psnr_db", "dynamic_ssim", "static_psnr_db", "static_ssim")
 
@@ -43,6 +44,17 @@ def mean_scores(per_frame: list[dict[str, float]], prefix: str = "render_") -> d
         out[prefix + key] = statistics.fmean(values) if values else None
     out[prefix + "dynamic_frames"] = sum(math.isfinite(s["dynamic_psnr_db"]) for s in per_frame)
     return out
+
+
+def spread_on_background(dynamic_alpha: Tensor, region: Tensor | None, margin: int) -> float:
+    """How far the dynamic map spreads over the background of one frame: the mean alpha of the
+    dynamic Gaussians rendered alone (``dynamic_alpha`` [H, W] in [0, 1]) over the pixels outside
+    the moving region ``region`` [H, W] bool grown by ``margin`` pixels (every pixel without a
+    region); 0 when no dynamic Gaussian covers the background at all."""
+    background = torch.ones_like(dynamic_alpha, dtype=torch.bool) if region is None else ~dilate(region, margin)
+    if not bool(background.any()):
+        return 0.0
+    return float(dynamic_alpha.detach()[background].mean())
 
 
 def render_quality(static: StaticGaussians, obs: Observation, T_cw: Tensor) -> tuple[float, float]:

@@ -95,6 +95,7 @@ def test_variants_and_seeds_run_with_their_settings(bench, tmp_path, capsys):
         assert config["dynamic"]["iterations"] == (0 if r["variant"] == "still" else 3)
         assert r["psnr_db"] == written["render_psnr_db"] and r["ssim"] == written["render_ssim"]
         assert r["keyframe_psnr_db"] == written["keyframe_psnr_db"]
+        assert r["background_dynamic_alpha"] == written["render_background_dynamic_alpha"]
     plain = [r["psnr_db"] for r in result["rows"] if r["variant"] == "plain"]
     (summary,) = [e for e in bench.summarise(result["rows"]) if e["variant"] == "plain"]
     assert summary["psnr_db"]["mean"] == pytest.approx(sum(plain) / 2)

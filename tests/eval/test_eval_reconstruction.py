@@ -1,12 +1,13 @@
-"""Per-frame render scores and their means over a run."""
+"""Per-frame render scores, their means over a run, and the dynamic map's cover of the background."""
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from d2gslam_warp.eval.image import psnr, ssim_masked
-from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores
+from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores, spread_on_background
 from d2gslam_warp.losses import ssim
 
 
@@ -41,3 +42,20 @@ def test_means_skip_frames_without_a_region():
                                "render_dynamic_ssim": 0.2, "render_static_psnr_db": 27.0,
                                "render_static_ssim": 0.65, "render_dynamic_frames": 1})
     assert mean_scores(frames[1:])["render_dynamic_psnr_db"] is None
+
+
+def test_spread_on_background_averages_the_dynamic_alpha_beyond_the_grown_region():
+    """The mean of the alpha over the pixels more than ``margin`` pixels (Chebyshev distance, numpy)
+    from every region pixel; over every pixel without a region; 0 when the region covers all."""
+    g = torch.Generator().manual_seed(0)
+    alpha = torch.rand(24, 32, generator=g)
+    region = torch.zeros(24, 32, dtype=torch.bool)
+    region[5:9, 10:20] = True
+    region[20, 3] = True
+    rows, cols = np.nonzero(region.numpy())
+    v, u = np.mgrid[0:24, 0:32]
+    distance = np.min(np.maximum(np.abs(v[..., None] - rows), np.abs(u[..., None] - cols)), axis=-1)
+    expected = alpha.numpy()[distance > 2].mean()
+    assert spread_on_background(alpha, region, 2) == pytest.approx(float(expected), rel=1e-6)
+    assert spread_on_background(alpha, None, 2) == pytest.approx(float(alpha.mean()), rel=1e-6)
+    assert spread_on_background(alpha, torch.ones(24, 32, dtype=torch.bool), 2) == 0.0
