@@ -24,7 +24,7 @@ background) with its map sizes, ATE and mask IoU; with repeats, a third gives ea
 and spread (largest minus smallest).
 
 Then (``--count-frames``, 0 to skip) each sequence's first frames run again under torch's
-profiler, for a second table: per stage and frame (frames 2..K), the optimisation steps (tracking:
+profiler, for a last table: per stage and frame (frames 2..K), the optimisation steps (tracking:
 both stages' iterations; static mapping: ``mapping.iterations`` a keyframe; dynamic modelling:
 ``dynamic.iterations`` a frame with moving content), and on CUDA the kernel launch calls, CUDA
 graph replays, kernels the GPU ran and host syncs (:mod:`d2gslam_warp.profiling`); on every device
@@ -144,9 +144,8 @@ def row(name: str, metrics: dict) -> dict:
             "gpu_peak_mib": metrics["memory"]["gpu_peak_mib"], "ram_peak_mib": metrics["memory"]["ram_peak_mib"],
             "gaussians": metrics["gaussians"], "dynamic_gaussians": metrics["dynamic_gaussians"],
             "keyframes": metrics["keyframes"], "ate_cm": 100.0 * metrics["ate_rmse_m"] if "ate_rmse_m" in metrics
-            else None, "psnr_db": metrics.get("render_psnr_db"),
-            "moving_psnr_db": metrics.get("render_dynamic_psnr_db"),
-            "mask_iou": metrics.get("mask_iou"), "tracking_iterations": metrics.get("tracking_iterations_mean"),
+            else None, "mask_iou": metrics.get("mask_iou"),
+            "tracking_iterations": metrics.get("tracking_iterations_mean"),
             **{key: metrics.get(source) for key, source in QUALITY.items()}}
 
 
