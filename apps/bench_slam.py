@@ -72,6 +72,7 @@ ABLATION = {
     "no_static_densification": ["mapping.densify_every=0"],
     "no_split": ["mapping.split_pixels=0"],
     "no_dynamic_restriction": ["dynamic.preserve_background=false"],
+    "no_birth_bound": ["dynamic.birth_bound=false"],
     "no_replay": ["dynamic.retrospective=false"],
     "no_motion_consistency": ["dynamic.lambda_motion=0"],
     "no_dynamic_map": ["dynamic.enabled=false"],

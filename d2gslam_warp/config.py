@@ -317,10 +317,15 @@ class DynamicConfig:
     knn_radius: float = doc("A static Gaussian whose mean lies within this distance of a moving point becomes "
                             "dynamic, metres (about one static Gaussian's spacing at 2 m).", 0.02)
     knn_k: int = doc("Each moving point converts at most this many of its nearest static Gaussians.", 4)
-    time_sigma: float = doc("Temporal standard deviation of a new or converted 4D Gaussian, seconds.", 0.3)
+    time_sigma: float = doc("Temporal standard deviation of a new or converted 4D Gaussian, seconds.", 0.15)
     max_time_sigma: float = doc("The temporal scale of a 4D Gaussian is held at or below this, seconds: the "
                                 "replay buffer constrains a Gaussian over about its own span only, and one "
-                                "that grows longer-lived spreads over other times (see configs/README.md).", 0.3)
+                                "that grows longer-lived spreads over other times (see configs/README.md).", 0.15)
+    birth_bound: bool = doc("A 4D Gaussian added for new moving content is drawn only from halfway back to the "
+                            "previous frame with moving content on (its birth time): the frames before it, in the "
+                            "replay buffer or gone from it, never constrained it. Off: it fades in before its "
+                            "frame over its temporal scale, over what those frames showed. Converted static "
+                            "Gaussians are drawn at every time either way.", True)
     active_weight: float = doc("A frame's optimisation holds fixed the 4D Gaussians whose temporal weight is "
                                "below this at the time of every frame in the buffer (Adam would move them at "
                                "full step size on vanishing gradients).", 0.01)
@@ -345,7 +350,7 @@ class DynamicConfig:
                             "frame, one for replayed frames; captured after two eager steps of each). CUDA and "
                             "crop_margin -1 only: otherwise the steps run as they are.", False)
     replay_frames: int = doc("Dynamic replay buffer: past frames with moving content revisited by the "
-                             "retrospective optimisation.", 8)
+                             "retrospective optimisation.", 16)
     iterations: int = doc("Retrospective optimisation steps of the dynamic Gaussians per frame with moving "
                           "content.", 100)
     retrospective: bool = doc("Sample the replay buffer's frames during those steps; off: the current frame "

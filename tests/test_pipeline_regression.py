@@ -33,7 +33,12 @@ unchanged, 1858 -> 1860 dynamic Gaussians, whole-image PSNR 22.38 -> 22.18 dB, m
 20.50 dB; the TUM run's trajectory and masks unchanged, its PSNR over the pixels it masked 23.64
 -> 23.14 dB; the static demo unchanged bit for bit (these runs take too few mapping steps to densify,
 so the splitting added at the same time does not enter them), and once more when metrics.json
-gained ``render_background_dynamic_alpha``, every other value unchanged bit for bit.
+gained ``render_background_dynamic_alpha``, every other value unchanged bit for bit, and again
+when the dynamic Gaussians' temporal bounds changed (birth times, a 0.15 s temporal scale, a
+16-frame replay buffer): the trajectories, masks and static maps unchanged; the synthetic mover
+run 1860 -> 2434 dynamic Gaussians, whole-image PSNR 22.18 -> 25.02 dB (SSIM 0.835 -> 0.901),
+moving 20.50 -> 21.78 dB; the TUM run's scores changed in the fourth digit; the static demo
+unchanged bit for bit.
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

@@ -4,7 +4,9 @@ Times are seconds since the sequence's first frame (float32 cannot hold Unix tim
 millisecond). A new 4D Gaussian has identity rotors (``l = r = 1``), so its space and time axes
 are uncoupled: it does not move, and it fades in and out around its time centre with standard
 deviation ``time_sigma``. Optimisation couples them (a rotor pair that mixes t into x, y, z), which
-makes it move with velocity ``b / c`` (see :mod:`d2gslam_warp.render.types`).
+makes it move with velocity ``b / c`` (see :mod:`d2gslam_warp.render.types`). A Gaussian added
+for new moving content has a birth time, before which it is not drawn (the frames before it never
+constrained it); one converted from the static map has none (-inf): the object was there before.
 """
 
 import math
@@ -31,10 +33,12 @@ class DynamicMap(GaussianParameters):
     Parameters follow :class:`d2gslam_warp.render.types.DynamicGaussians`, with the 4D mean held
     as two tensors so that space and time get their own learning rates: positions [M,3] world
     metres and times [M] seconds; log_scales [M,4] log std-devs over (x, y, z, t), rotors_left
-    and rotors_right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3] RGB in [0, 1].
+    and rotors_right [M,4] (w,x,y,z), opacity_logits [M], colors [M,3] RGB in [0, 1]; and the tag
+    births [M] float32 seconds (not optimised; -inf: drawn at every time).
     """
 
     SHAPES = {"positions": (3,), "times": (), **{k: v for k, v in DYNAMIC_SHAPES.items() if k != "means"}}
+    TAGS = {"births": -math.inf}
 
     @property
     def means(self) -> Tensor:
@@ -43,11 +47,12 @@ class DynamicMap(GaussianParameters):
 
     def gaussians(self) -> DynamicGaussians:
         """The current parameters as the renderer's input."""
-        return DynamicGaussians(self.means, *(getattr(self, f) for f in DYNAMIC_SHAPES if f != "means"))
+        return DynamicGaussians(self.means, *(getattr(self, f) for f in DYNAMIC_SHAPES if f != "means"),
+                                births=self.births)
 
     def add(self, means: Tensor, time: float, sigmas: Tensor, time_sigma: float, colors: Tensor,
-            opacity: float) -> None:
-        """Append still, isotropic 4D Gaussians centred at ``time``.
+            opacity: float, birth: float = -math.inf) -> None:
+        """Append still, isotropic 4D Gaussians centred at ``time``, drawn from ``birth`` on.
 
         Args:
             means: [M, 3] world positions, metres.
@@ -56,6 +61,7 @@ class DynamicMap(GaussianParameters):
             time_sigma: temporal standard deviation, seconds.
             colors: [M, 3] RGB in [0, 1].
             opacity: initial peak opacity in (0, 1).
+            birth: the earliest time they are drawn, seconds (-inf: at every time).
         """
         m = means.shape[0]
         f32 = dict(dtype=torch.float32, device=self.device)
@@ -68,6 +74,7 @@ class DynamicMap(GaussianParameters):
             "rotors_right": torch.tensor(IDENTITY, **f32).expand(m, 4),
             "opacity_logits": torch.full((m,), logit(opacity), **f32),
             "colors": colors,
+            "births": torch.full((m,), float(birth), **f32),
         })
 
     def add_from_static(self, static: dict[str, Tensor], time: float, time_sigma: float) -> None:

@@ -6,22 +6,28 @@ from torch import Tensor
 
 class GaussianParameters:
     """Leaf tensors (requires_grad) named by ``SHAPES``, all with the same first dimension, and
-    per-Gaussian integer tags named by ``TAGS`` (not optimised) that follow them.
+    per-Gaussian tags named by ``TAGS`` (not optimised) that follow them.
 
     Adding or removing Gaussians replaces the tensors, so an optimiser must be created after the
     set changes. Subclasses name the fields and their trailing shapes in ``SHAPES``, and the tags
-    and the value of a Gaussian added without one in ``TAGS``.
+    and the value of a Gaussian added without one in ``TAGS``: an int makes an int64 tag, a float
+    a float32 one.
     """
 
     SHAPES: dict[str, tuple[int, ...]] = {}
-    TAGS: dict[str, int] = {}
+    TAGS: dict[str, int | float] = {}
 
     def __init__(self, device: torch.device | str):
         self.device = torch.device(device)
         for field, tail in self.SHAPES.items():
             setattr(self, field, torch.zeros((0, *tail), dtype=torch.float32, device=self.device))
         for tag in self.TAGS:
-            setattr(self, tag, torch.zeros(0, dtype=torch.int64, device=self.device))
+            setattr(self, tag, torch.zeros(0, dtype=self.tag_dtype(tag), device=self.device))
+
+    @classmethod
+    def tag_dtype(cls, tag: str) -> torch.dtype:
+        """The dtype of tag ``tag``: float32 when its ``TAGS`` value is a float, else int64."""
+        return torch.float32 if isinstance(cls.TAGS[tag], float) else torch.int64
 
     def __len__(self) -> int:
         return getattr(self, next(iter(self.SHAPES))).shape[0]
@@ -32,7 +38,7 @@ class GaussianParameters:
 
     def append(self, new: dict[str, Tensor]) -> None:
         """Append Gaussians given as one tensor per field ([M, *shape], any float dtype) and
-        optionally per tag ([M] integers; a missing tag takes its ``TAGS`` value)."""
+        optionally per tag ([M]; a missing tag takes its ``TAGS`` value)."""
         m = None
         for field, tail in self.SHAPES.items():
             t = new[field].to(dtype=torch.float32, device=self.device)
@@ -43,7 +49,7 @@ class GaussianParameters:
             setattr(self, field, joined.contiguous().requires_grad_(True))
         for tag, missing in self.TAGS.items():
             t = new[tag] if tag in new else torch.full((m,), missing)
-            setattr(self, tag, torch.cat([getattr(self, tag), t.to(dtype=torch.int64, device=self.device)]))
+            setattr(self, tag, torch.cat([getattr(self, tag), t.to(dtype=self.tag_dtype(tag), device=self.device)]))
 
     def keep(self, mask: Tensor) -> int:
         """Keep only the Gaussians where ``mask`` [N] bool is True; returns how many were removed."""

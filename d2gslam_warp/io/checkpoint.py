@@ -25,7 +25,7 @@ from d2gslam_warp.io.atomic import replaced_atomically
 CHECKPOINT = Path("checkpoint") / "state.pt"
 """Path of the checkpoint inside the run directory."""
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Version of the checkpoint layout; raise it whenever a stage's ``state_dict`` changes shape."""
 
 

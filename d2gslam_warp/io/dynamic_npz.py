@@ -8,6 +8,8 @@ Keys (float32 unless noted; M Gaussians; the conventions of
 * ``rotors_left``, ``rotors_right`` [M, 4]: quaternions (w, x, y, z) of the 4D rotation ``v -> l v r``;
 * ``opacity_logits`` [M]: peak opacity = sigmoid(logit);
 * ``colors`` [M, 3]: RGB in [0, 1];
+* ``births`` [M] (optional; absent in files of earlier versions: every Gaussian at every time):
+  the earliest time each is drawn, seconds (-inf: at every time);
 * ``time_origin`` [] float64: the first frame's timestamp, seconds (t = timestamp - time_origin).
 """
 
@@ -24,6 +26,8 @@ from d2gslam_warp.render import DYNAMIC_SHAPES, DynamicGaussians
 def write_dynamic_npz(path: str | Path, gaussians: DynamicGaussians, time_origin: float) -> None:
     """Write the dynamic Gaussians (any device) to ``path``, atomically (temporary file, rename)."""
     arrays = {f: getattr(gaussians, f).detach().cpu().numpy().astype(np.float32) for f in DYNAMIC_SHAPES}
+    if gaussians.births is not None:
+        arrays["births"] = gaussians.births.detach().cpu().numpy().astype(np.float32)
     with replaced_atomically(path) as tmp:
         np.savez(tmp, time_origin=np.float64(time_origin), **arrays)
 
@@ -50,4 +54,9 @@ def read_dynamic_npz(path: str | Path, device: torch.device | str = "cpu") -> tu
             if a.shape != (m, *tail):
                 raise InputError(f"{path}: {field} has shape {a.shape}, expected {(max(m, 0), *tail)}")
             tensors[field] = torch.from_numpy(a.astype(np.float32)).to(device)
+        if "births" in data.files:
+            births = data["births"]
+            if births.shape != (max(m, 0),):
+                raise InputError(f"{path}: births has shape {births.shape}, expected {(max(m, 0),)}")
+            tensors["births"] = torch.from_numpy(births.astype(np.float32)).to(device)
         return DynamicGaussians(**tensors), float(data["time_origin"])

@@ -9,9 +9,12 @@ pixels that the map, with the dynamic Gaussians sliced at the frame's time, then
 explain (rendered alpha below ``mapping.unobserved_alpha``, or the observed surface nearer than the
 rendered one by ``mapping.new_surface_margin``) are new content: a random one in
 ``dynamic.new_downsample`` of them gets a still, isotropic 4D Gaussian as wide as the kept pixels'
-spacing (with 1, every pixel, one pixel wide, as in the paper), within ``dynamic.max_gaussians``.
+spacing (with 1, every pixel, one pixel wide, as in the paper), within ``dynamic.max_gaussians``,
+drawn from the given birth time on (``DynamicMappingStage`` passes halfway back to the previous
+frame with moving content under ``dynamic.birth_bound``).
 """
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -47,7 +50,7 @@ def static_on_moving_points(static: StaticMap, points: Tensor, cfg: DynamicConfi
 
 def expand_dynamic(static: StaticMap, dynamic: DynamicMap, obs: Observation, T_cw: Tensor, moving: Tensor,
                    time: float, cfg: DynamicConfig, mapping: MappingConfig,
-                   generator: torch.Generator) -> DynamicExpansion:
+                   generator: torch.Generator, birth: float = -math.inf) -> DynamicExpansion:
     """Convert the static Gaussians on the frame's moving content and add 4D Gaussians where the
     map does not yet explain it.
 
@@ -59,6 +62,7 @@ def expand_dynamic(static: StaticMap, dynamic: DynamicMap, obs: Observation, T_c
         time: the frame's time, seconds since the first frame.
         cfg, mapping: the dynamic and the static mapping settings.
         generator: random source (CPU) of the subset kept when the cap is reached.
+        birth: the earliest time the added Gaussians are drawn, seconds (-inf: at every time).
     """
     T_wc = se3_inverse(T_cw)
     v, u = torch.nonzero(moving & (obs.depth > 0), as_tuple=True)
@@ -79,5 +83,5 @@ def expand_dynamic(static: StaticMap, dynamic: DynamicMap, obs: Observation, T_c
         keep = torch.randperm(len(v), generator=generator)[:room].to(v.device)
         v, u, points, footprints = v[keep], u[keep], points[keep], footprints[keep]
     if len(v):
-        dynamic.add(points, time, footprints, cfg.time_sigma, obs.rgb[v, u], cfg.initial_opacity)
+        dynamic.add(points, time, footprints, cfg.time_sigma, obs.rgb[v, u], cfg.initial_opacity, birth)
     return DynamicExpansion(converted=converted, added=len(v))

@@ -32,11 +32,12 @@ As in keyframe optimisation (``optimise.py``), the steps read nothing back from 
 renders share pair buffers, a step whose loss is not finite or whose render lost pairs is skipped
 on the device, and the buffers may grow every ``CHECK_EVERY`` steps.
 
-Two bounds keep the Gaussians to the times the buffer constrains. The 4D Gaussians whose temporal
-weight is below ``dynamic.active_weight`` at every buffer frame's time are held fixed (their
-gradients are zeroed; Adam, which normalises gradient magnitudes, would otherwise move a nearly
-invisible Gaussian at full step size). After every step the temporal scale is clamped to at most
-``dynamic.max_time_sigma``.
+Three bounds keep the Gaussians to the times the buffer constrains. A new Gaussian is not drawn
+before the oldest frame of the buffer it is first optimised over (``dynamic.birth_bound``, set by
+``dynamic_stage``). The 4D Gaussians whose temporal weight is below ``dynamic.active_weight`` at
+every buffer frame's time are held fixed (their gradients are zeroed; Adam, which normalises
+gradient magnitudes, would otherwise move a nearly invisible Gaussian at full step size). After
+every step the temporal scale is clamped to at most ``dynamic.max_time_sigma``.
 """
 
 import math

@@ -105,13 +105,23 @@ class DynamicMappingStage:
         frame = DynamicFrame(obs, T_cw.detach(), moving, time)
         self._prediction = moving_fit(static, self._map, frame)
         expansion = expand_dynamic(static, self._map, obs, frame.T_cw, moving, time, self._cfg, self._mapping,
-                                   self._generator)
+                                   self._generator, self.birth(time))
         self._buffer.append(frame)
         terms = optimise_dynamic(static, self._map, list(self._buffer), self._cfg, self._mapping.ssim_weight,
                                  self._generator)
         pruned = self._map.prune(self._cfg.prune_opacity)
         loss = float(terms.total().detach()) if terms is not None else float("nan")
         return DynamicUpdate(expansion.converted, expansion.added, pruned, loss, self._prediction)
+
+    def birth(self, time: float) -> float:
+        """Birth time of the Gaussians a frame at ``time`` adds: under ``dynamic.birth_bound`` the
+        time of the oldest frame of the replay buffer they are optimised over (the buffer with
+        this frame appended; ``time`` itself when it is the only one), else -inf. No frame before
+        that one constrains them: those frames have left the buffer or never had moving content."""
+        if not self._cfg.birth_bound:
+            return -math.inf
+        kept = list(self._buffer)[max(0, len(self._buffer) + 1 - self._cfg.replay_frames):]
+        return kept[0].time if kept else time
 
     def mature(self, tracking: TrackingConfig) -> bool:
         """Whether the second tracking stage may use the map (module docstring)."""

@@ -65,13 +65,19 @@ def slice_dynamic(dynamic: DynamicGaussians, time: float | torch.Tensor,
 
     Returns:
         means [M, 3] world metres, covariances [M, 3, 3] metres^2, opacities [M] (peak opacity
-        times the temporal weight), as specified in :mod:`d2gslam_warp.render.types`.
+        times the temporal weight; 0 before a Gaussian's birth), as specified in
+        :mod:`d2gslam_warp.render.types`.
     """
     device = dynamic.means.device if device is None else device
     check_gaussians("dynamic", dynamic, DYNAMIC_SHAPES, device)
-    return DynamicSlice.apply(dynamic.means.contiguous(), dynamic.log_scales.contiguous(),
-                              dynamic.rotors_left.contiguous(), dynamic.rotors_right.contiguous(),
-                              dynamic.opacity_logits.contiguous(), time_tensor(time, device))
+    t = time_tensor(time, device)
+    means, covs, opacities = DynamicSlice.apply(dynamic.means.contiguous(), dynamic.log_scales.contiguous(),
+                                                dynamic.rotors_left.contiguous(), dynamic.rotors_right.contiguous(),
+                                                dynamic.opacity_logits.contiguous(), t)
+    if dynamic.births is not None:
+        check_tensor("dynamic.births", dynamic.births, (len(dynamic),), device)
+        opacities = torch.where(dynamic.births <= t, opacities, torch.zeros_like(opacities))
+    return means, covs, opacities
 
 
 def render(camera: Camera, static: StaticGaussians | None = None, dynamic: DynamicGaussians | None = None,

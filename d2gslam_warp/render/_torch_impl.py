@@ -116,7 +116,7 @@ def slice_dynamic(gaussians: DynamicGaussians, time: float) -> tuple[Tensor, Ten
 
     With ``Sigma4 = R4 S4 S4^T R4^T = [[A, b], [b^T, c]]`` over (x, y, z | t): mean
     ``mu_xyz + (t - mu_t) b / c``, covariance ``A - b b^T / c`` and opacity
-    ``sigmoid(logit) exp(-0.5 (t - mu_t)^2 / c)``.
+    ``sigmoid(logit) exp(-0.5 (t - mu_t)^2 / c)``, 0 before the Gaussian's birth time.
 
     Args:
         gaussians: M dynamic Gaussians (world frame, metres and seconds).
@@ -135,6 +135,8 @@ def slice_dynamic(gaussians: DynamicGaussians, time: float) -> tuple[Tensor, Ten
     means = gaussians.means[:, :3] + (dt / c)[:, None] * b
     covs = A - b[:, :, None] * b[:, None, :] / c[:, None, None]
     opacities = torch.sigmoid(gaussians.opacity_logits) * torch.exp(-0.5 * dt * dt / c)
+    if gaussians.births is not None:
+        opacities = opacities * (gaussians.births <= time).to(opacities.dtype)
     return means, covs, opacities
 
 

@@ -17,7 +17,8 @@ below from ``kernels/raster/constants.py``):
   of the normalised l and r). With ``r = conj(l)`` this is the 3D rotation of (x, y, z) by l that
   keeps t. ``Sigma4 = R4 S4 S4^T R4^T = [[A, b], [b^T, c]]`` (A 3x3 over xyz, c over t).
   Sliced at time ``t``: mean ``mu_xyz + (t - mu_t) b / c``, covariance ``A - b b^T / c`` and
-  opacity ``sigmoid(opacity_logit) * exp(-0.5 (t - mu_t)^2 / c)``.
+  opacity ``sigmoid(opacity_logit) * exp(-0.5 (t - mu_t)^2 / c)``, and 0 at times before the
+  Gaussian's birth time (``births``, when given).
 * Projection (EWA): ``p = R_cw mu + t_cw``; Gaussians with ``p_z < near`` are culled. Mean in
   pixels ``(fx p_x / p_z + cx, fy p_y / p_z + cy)``. Jacobian
   ``J = [[fx / z, 0, -fx x' / z], [0, fy / z, -fy y' / z]]`` with ``x' = clamp(p_x / p_z,
@@ -93,6 +94,8 @@ class DynamicGaussians:
         rotors_right: [M, 4] right quaternions r (w, x, y, z).
         opacity_logits: [M] peak opacity = sigmoid(logit).
         colors: [M, 3] RGB, composited as is.
+        births: [M] the earliest time each is drawn, seconds (-inf: at every time); None: every
+            Gaussian at every time.
     """
 
     means: Tensor
@@ -101,6 +104,7 @@ class DynamicGaussians:
     rotors_right: Tensor
     opacity_logits: Tensor
     colors: Tensor
+    births: Tensor | None = None
 
     def __len__(self) -> int:
         return self.means.shape[0]
@@ -136,7 +140,8 @@ def expected_depth(depth: Tensor, alpha: Tensor) -> Tensor:
 
 def detached(gaussians: StaticGaussians | DynamicGaussians) -> StaticGaussians | DynamicGaussians:
     """The same Gaussians with every tensor detached from autograd (a map held fixed)."""
-    return replace(gaussians, **{f.name: getattr(gaussians, f.name).detach() for f in fields(gaussians)})
+    return replace(gaussians, **{f.name: getattr(gaussians, f.name).detach() for f in fields(gaussians)
+                                 if getattr(gaussians, f.name) is not None})
 
 
 def as_background(background, device: torch.device) -> Tensor:

@@ -24,6 +24,20 @@ def test_round_trip_keeps_every_value(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dynamic.npz"]
 
 
+def test_birth_times_round_trip_and_files_without_them_draw_always(tmp_path):
+    births = torch.tensor([-float("inf"), 0.0, 0.5, 1.25, -float("inf"), 2.0, 3.0])
+    write_dynamic_npz(tmp_path / "b.npz", DynamicGaussians(**vars(random_set(7)) | {"births": births}), 0.0)
+    assert torch.equal(read_dynamic_npz(tmp_path / "b.npz")[0].births, births)
+    write_dynamic_npz(tmp_path / "none.npz", random_set(7), 0.0)
+    assert read_dynamic_npz(tmp_path / "none.npz")[0].births is None
+    with np.load(tmp_path / "b.npz") as data:
+        arrays = dict(data)
+    arrays["births"] = np.zeros(6, np.float32)
+    np.savez(tmp_path / "short.npz", **arrays)
+    with pytest.raises(InputError, match="short.npz: births has shape"):
+        read_dynamic_npz(tmp_path / "short.npz")
+
+
 def test_empty_map_round_trips(tmp_path):
     write_dynamic_npz(tmp_path / "d.npz", random_set(0), 0.0)
     assert len(read_dynamic_npz(tmp_path / "d.npz")[0]) == 0

@@ -56,10 +56,12 @@ def test_retrospective_optimisation_recovers_a_constant_velocity():
     Gaussians alive at the last frame is within 10 % of the truth across the image (x, y; length
     of the error vector). Along the viewing direction (z: 4 cm over the 8 frames, at 1.6 m) it is
     not recovered with the temporal scale held at 0.3 s (``dynamic.max_time_sigma``; it was with
-    the scale free), so z is not asserted."""
+    the scale free), so z is not asserted. The temporal scale here is 0.3 s, twice the default:
+    with the default 0.15 s the Gaussians fade within about four of these frames and new, still
+    ones take their place, and the mean is 17 % off (configs/README.md)."""
     velocity = torch.tensor([-0.25, 0.18, 0.08])
     background, start = wall(), torch.tensor([0.15, -0.05, 1.6])
-    cfg = DynamicConfig(iterations=60)
+    cfg = DynamicConfig(iterations=60, time_sigma=0.3, max_time_sigma=0.3)
     dynamic, buffer, generator = DynamicMap("cpu"), [], torch.Generator().manual_seed(0)
     for i in range(8):
         t = i / 15.0
@@ -73,6 +75,34 @@ def test_retrospective_optimisation_recovers_a_constant_velocity():
         weight = torch.sigmoid(dynamic.opacity_logits) * torch.exp(-0.5 * ((t - dynamic.times) / sigma_t) ** 2)
         mean = (v * weight[:, None]).sum(0) / weight.sum()
     assert float((mean - velocity)[:2].norm()) < 0.1 * float(velocity[:2].norm()), mean
+
+
+@pytest.mark.parametrize("bound", [True, False])
+def test_new_gaussians_are_not_drawn_before_the_buffer_they_are_fitted_over(bound):
+    """A replay buffer of two frames; the patch at three places 0.4 m apart at t = 0, 1/15 and
+    2/15 s. The third frame's new Gaussians are optimised over the buffer of frames 1 and 2, so
+    they are born at frame 1's time (``dynamic.birth_bound``): sliced at t = 0 or just before
+    1/15 s the dynamic map renders nothing where the patch is at 2/15 s; without the bound they
+    fade in over their 0.15 s temporal scale and cover it at t = 0 too. The earlier frames' new
+    Gaussians, whose buffers held every frame so far, are born at the first frame's time."""
+    background = wall()
+    cfg = DynamicConfig(iterations=0, birth_bound=bound, replay_frames=2)
+    stage = DynamicMappingStage(cfg, MappingConfig(), torch.device("cpu"), seed=0)
+    masks, births = [], []
+    for i, x in enumerate((-0.4, 0.0, 0.4)):
+        obs, mask = observe(i, i / 15, background, patch(torch.tensor([x, 0.0, 1.5])))
+        added = stage.update(background, obs, T_CW, mask, i / 15).added
+        assert added > 0.9 * int((mask & ~sum(masks, torch.zeros_like(mask))).sum())
+        masks.append(mask)
+        births.append(stage.map.births[-added:])
+    expected = (0.0, 0.0, 1 / 15) if bound else (-math.inf,) * 3
+    for got, want in zip(births, expected):
+        assert torch.equal(got, torch.full_like(got, want)), (got.unique(), want)
+    only_third = masks[2] & ~masks[1] & ~masks[0]
+    for t, drawn in ((0.0, not bound), (1 / 15 - 1e-4, not bound), (1 / 15, True), (2 / 15, True)):
+        with torch.no_grad():
+            alpha = render(obs.camera(T_CW), None, stage.map.gaussians(), t).alpha[only_third]
+        assert (float(alpha.mean()) > 0.3) if drawn else (float(alpha.max()) < 1e-3), (t, float(alpha.max()))
 
 
 def test_maturity_needs_frames_and_a_prediction_of_the_moving_content():

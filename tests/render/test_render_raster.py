@@ -548,6 +548,37 @@ def test_culled_gaussians_change_nothing_and_get_zero_gradients(device):
 
 
 @pytest.mark.parametrize("device", DEVICES)
+def test_gaussians_before_their_birth_are_not_drawn(device):
+    """A dynamic Gaussian sliced at a time before its birth time is drawn as if it were absent
+    (bit for bit, and so is the dense reference with births) and gets exactly zero gradients;
+    one born at the slicing time or earlier (or at -inf) is drawn as without births."""
+    camera = make_camera(device, 48, 32, T_cw=rigid([0.05, 0.1, -0.02], [0.1, 0.0, 0.1]))
+    rng = np.random.default_rng(23)
+    seen = random_dynamic(rng, camera, 10, device, margin=0.0)
+    unborn = random_dynamic(rng, camera, 6, device, margin=0.0)
+    births = torch.tensor([(-math.inf, SCENE_TIME - 0.2, SCENE_TIME)[i % 3] for i in range(len(seen))]
+                          + [SCENE_TIME + 1e-3] * len(unborn), device=device)
+    static = random_static(rng, camera, 20, device, margin=0.0)
+    without = render(camera, static, seen, SCENE_TIME)
+    scene = clone_scene(dict(camera=camera, static=static, dynamic=cat_dynamic(seen, unborn), time=SCENE_TIME),
+                        requires_grad=True)
+    scene["dynamic"] = dataclasses.replace(scene["dynamic"], births=births)
+    out = draw(scene)
+    reference = draw(scene, render_reference)
+    for key in ("color", "depth", "alpha"):
+        assert torch.equal(getattr(out, key), getattr(without, key)), key
+        assert float((getattr(reference, key) - getattr(without, key)).abs().max()) < 1e-4, key
+    weighted_loss(out, loss_weights(camera, device, seed=7)).backward()
+    for field in DYNAMIC_FIELDS:
+        grad = getattr(scene["dynamic"], field).grad
+        assert torch.isfinite(grad).all(), field
+        assert torch.count_nonzero(grad[len(seen):]) == 0, f"dynamic.{field}"
+        assert torch.count_nonzero(grad[:len(seen)]) > 0, f"dynamic.{field}"
+    later = render(camera, static, dataclasses.replace(scene["dynamic"], births=births.detach()), SCENE_TIME + 1e-3)
+    assert not torch.equal(later.color, render(camera, static, seen, SCENE_TIME + 1e-3).color)
+
+
+@pytest.mark.parametrize("device", DEVICES)
 def test_extreme_parameters_give_finite_outputs_and_gradients(device):
     """No NaN or inf anywhere for extreme but legal inputs.
 

@@ -380,7 +380,8 @@ def test_culled_gaussians_contribute_nothing_and_have_finite_gradients():
     far = DynamicGaussians(torch.tensor([[0, 0, 1.5, 100.0]], dtype=F64), torch.full((1, 4), -2.0, dtype=F64),
                            torch.tensor([[1.0, 0, 0, 0]], dtype=F64), torch.tensor([[1.0, 0, 0, 0]], dtype=F64),
                            torch.zeros(1, dtype=F64), torch.ones(1, 3, dtype=F64))
-    for x in (*vars(scene).values(), *vars(far).values(), camera.T_cw):
+    far_tensors = [x for x in vars(far).values() if x is not None]  # births: None
+    for x in (*vars(scene).values(), *far_tensors, camera.T_cw):
         x.requires_grad_(True)
     projected = project_gaussians(scene.means, static_covariances(scene.log_scales, scene.quats),
                                   torch.sigmoid(scene.opacity_logits), camera)
@@ -396,7 +397,7 @@ def test_culled_gaussians_contribute_nothing_and_have_finite_gradients():
     (out.color.sum() + out.depth.sum() + out.alpha.sum()).backward()
     for x in vars(scene).values():
         assert torch.isfinite(x.grad).all() and (x.grad[1:] == 0).all()
-    for x in vars(far).values():
+    for x in far_tensors:
         assert torch.isfinite(x.grad).all() and (x.grad == 0).all()
     assert torch.isfinite(camera.T_cw.grad).all() and camera.T_cw.grad.abs().sum() > 0
     assert scene.means.grad[0].abs().sum() > 0

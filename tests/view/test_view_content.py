@@ -38,7 +38,7 @@ def test_dynamic_splats_are_the_4d_gaussians_sliced_at_the_time(time):
     dyn = dynamic_gaussians()
     s = dynamic_splats(dyn, time)
     means, covs, opacities = _torch_impl.slice_dynamic(
-        type(dyn)(**{k: v.double() for k, v in vars(dyn).items()}), time)
+        type(dyn)(**{k: v.double() for k, v in vars(dyn).items() if v is not None}), time)
     np.testing.assert_allclose(s.centers, means.numpy(), rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(s.covariances, covs.numpy(), rtol=1e-3, atol=1e-7)
     np.testing.assert_allclose(s.opacities[:, 0], opacities.numpy(), rtol=1e-4, atol=1e-7)
