@@ -321,11 +321,11 @@ class DynamicConfig:
     max_time_sigma: float = doc("The temporal scale of a 4D Gaussian is held at or below this, seconds: the "
                                 "replay buffer constrains a Gaussian over about its own span only, and one "
                                 "that grows longer-lived spreads over other times (see configs/README.md).", 0.15)
-    birth_bound: bool = doc("A 4D Gaussian added for new moving content is drawn only from halfway back to the "
-                            "previous frame with moving content on (its birth time): the frames before it, in the "
-                            "replay buffer or gone from it, never constrained it. Off: it fades in before its "
-                            "frame over its temporal scale, over what those frames showed. Converted static "
-                            "Gaussians are drawn at every time either way.", True)
+    birth_bound: bool = doc("A 4D Gaussian added for new moving content is drawn only from the time of the oldest "
+                            "frame of the replay buffer it is first optimised over (its birth time): no frame "
+                            "before that one constrains it. Off: it also fades in over the earlier frames, which "
+                            "have left the buffer. Converted static Gaussians are drawn at every time either "
+                            "way.", True)
     active_weight: float = doc("A frame's optimisation holds fixed the 4D Gaussians whose temporal weight is "
                                "below this at the time of every frame in the buffer (Adam would move them at "
                                "full step size on vanishing gradients).", 0.01)

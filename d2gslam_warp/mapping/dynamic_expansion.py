@@ -10,8 +10,8 @@ explain (rendered alpha below ``mapping.unobserved_alpha``, or the observed surf
 rendered one by ``mapping.new_surface_margin``) are new content: a random one in
 ``dynamic.new_downsample`` of them gets a still, isotropic 4D Gaussian as wide as the kept pixels'
 spacing (with 1, every pixel, one pixel wide, as in the paper), within ``dynamic.max_gaussians``,
-drawn from the given birth time on (``DynamicMappingStage`` passes halfway back to the previous
-frame with moving content under ``dynamic.birth_bound``).
+drawn from the given birth time on (``DynamicMappingStage.birth``: the oldest frame of the replay
+buffer they are first optimised over, under ``dynamic.birth_bound``).
 """
 
 import math
