@@ -63,6 +63,7 @@ BACKGROUND_MARGIN = 4
 """The background whose dynamic-map cover ``metrics.json`` reports starts this many pixels (at
 640x480; scaled with the image size, at least 1) outside the moving region."""
 
+
 def check_output_dir(out: Path) -> None:
     """Refuse an output folder that already holds files, so no earlier result is overwritten."""
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
