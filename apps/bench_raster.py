@@ -15,12 +15,12 @@ Usage: ``python apps/bench_raster.py --device cuda:0 [--out bench_raster.json] [
 """
 
 import argparse
-import json
 import math
 import platform
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,6 +29,7 @@ from d2gslam_warp.data.synthetic.generate import render_frame, synthetic_intrins
 from d2gslam_warp.data.synthetic.raycast import pixel_directions
 from d2gslam_warp.data.synthetic.scene import synthetic_scene
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.render import Camera, StaticGaussians, render
 
 WIDTH, HEIGHT = 640, 480
@@ -158,8 +159,7 @@ def main(argv=None) -> int:
     device_name = torch.cuda.get_device_name(args.device) if cuda else platform.processor() or platform.machine()
     result = {"device": args.device, "device_name": device_name, "width": WIDTH, "height": HEIGHT,
               "repeats": repeats, "warmup": warmup, "torch": torch.__version__, "rows": rows}
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=2)
+    Path(args.out).write_text(json_text(result))
     fmt = lambda v, p=2: "-" if v is None else f"{v:.{p}f}"  # noqa: E731
     print(f"device {args.device} ({device_name}), {WIDTH}x{HEIGHT}, median of {repeats}")
     print(f"{'scene':<16}{'N':>9}{'fwd ms':>10}{'f+b ms':>10}{'gsplat fwd':>12}{'gsplat f+b':>12}{'ratio fwd':>11}"

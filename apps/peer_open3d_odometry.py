@@ -16,7 +16,6 @@ Usage: ``python apps/peer_open3d_odometry.py --data DIR [--scale 1.0 0.5 0.25] [
 """
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -27,6 +26,7 @@ from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.eval.peer_odometry import open3d_rgbd_odometry
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
+from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic, write_tum_trajectory
 
 PROG = "peer_open3d_odometry"
@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
               "depth_max_m": args.depth_max, "depth_diff_max_m": args.depth_diff_max, "min_overlap": args.min_overlap,
               "protocol": protocol_sentence("se3", args.max_dt), "rows": rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(args.out, json.dumps(result, indent=2) + "\n")
+    write_text_atomic(args.out, json_text(result))
     print_table(rows)
     print(f"wrote {args.out}")
     return 0

@@ -5,14 +5,16 @@ Every user error (missing file, bad config key, bad value) ends the command with
 """
 
 import argparse
-import json
 import logging
+import math
+import os
 import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
 
 from d2gslam_warp.errors import InputError
+from d2gslam_warp.io.json_text import json_text
 
 
 class Parser(argparse.ArgumentParser):
@@ -36,8 +38,40 @@ def report(prog: str, compute: Callable[[], dict], show: Callable[[dict], None],
         return 2
     show(result)
     if out:
-        Path(out).write_text(json.dumps(result, indent=2))
+        Path(out).write_text(json_text(result))
     return 0
+
+
+def finite_number(text: str) -> float:
+    """argparse type: a finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def positive_number(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = finite_number(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def count_at_least(minimum: int) -> Callable[[str], int]:
+    """argparse type: an integer >= ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+    return parse
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -70,7 +104,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from d2gslam_warp.eval.trajectory import evaluate_files
 
     result = evaluate_files(args.traj, args.gt, max_dt=args.max_dt, alignment=args.alignment)
-    print(json.dumps(result, indent=2))
+    print(json_text(result), end="")
     return 0
 
 
@@ -87,7 +121,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     config = load_config(args.config, run_overrides(args))
     if not args.viewer:
-        print(json.dumps(run(config, args.data, args.out, resume=args.resume), indent=2))
+        print(json_text(run(config, args.data, args.out, resume=args.resume)), end="")
         return 0
     from d2gslam_warp.view.live import LiveView
     from d2gslam_warp.view.server import listen
@@ -95,7 +129,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     server = listen(args.viewer_host, args.viewer_port, "--viewer-port")
     print(f"live viewer at http://{args.viewer_host}:{server.get_port()}", file=sys.stderr, flush=True)
     try:
-        print(json.dumps(run(config, args.data, args.out, resume=args.resume, viewer=LiveView(server)), indent=2))
+        print(json_text(run(config, args.data, args.out, resume=args.resume, viewer=LiveView(server))), end="")
         print("run finished; the viewer stays open (Ctrl-C stops it)", file=sys.stderr, flush=True)
         threading.Event().wait()
     finally:
@@ -119,7 +153,7 @@ def cmd_mesh(args: argparse.Namespace) -> int:
                       progress=not args.quiet)
     print(f"wrote {Path(args.run) / 'mesh.ply'}")
     if scores:
-        print(json.dumps(scores, indent=2))
+        print(json_text(scores), end="")
     return 0
 
 
@@ -139,15 +173,16 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from d2gslam_warp.config import load_config
     from d2gslam_warp.data.synthetic import generate_synthetic
-    from d2gslam_warp.run import check_output_dir, run
+    from d2gslam_warp.io.claim import claim_folder
+    from d2gslam_warp.run import run
 
     out = Path(args.out)
-    check_output_dir(out)
     width, height = parse_size(args.size)
     config = load_config(None, [f"run.device={args.device}"])
-    data_dir = generate_synthetic(out / "data", width=width, height=height, frames=args.frames, seed=args.seed,
-                                  progress=True, movers=args.movers)
-    metrics = run(config, data_dir, out / "run")
+    with claim_folder(out, "demo", fresh=True):
+        data_dir = generate_synthetic(out / "data", width=width, height=height, frames=args.frames,
+                                      seed=args.seed, progress=True, movers=args.movers)
+        metrics = run(config, data_dir, out / "run")
     print(demo_summary(metrics, out / "run"))
     print(f"look at it: d2gslam view {out / 'run'} --data {data_dir}")
     return 0
@@ -192,7 +227,7 @@ def build_parser() -> Parser:
     ev = sub.add_parser("eval", help="ATE/RPE of an estimated trajectory against ground truth (JSON)")
     ev.add_argument("--traj", required=True, help="estimated trajectory, TUM format")
     ev.add_argument("--gt", required=True, help="ground-truth trajectory, TUM format")
-    ev.add_argument("--max-dt", type=float, default=0.02, help="timestamp matching tolerance, seconds")
+    ev.add_argument("--max-dt", type=positive_number, default=0.02, help="timestamp matching tolerance, seconds")
     ev.add_argument("--alignment", choices=["se3", "sim3", "none"], default="se3")
     ev.set_defaults(func=cmd_eval)
 
@@ -201,9 +236,9 @@ def build_parser() -> Parser:
     run.add_argument("--data", required=True, help="input folder (TUM layout)")
     run.add_argument("--out", required=True, help="run directory to write")
     run.add_argument("--device", help="shortcut for --set run.device=...")
-    run.add_argument("--max-frames", type=int, help="shortcut for --set data.max_frames=...")
-    run.add_argument("--stride", type=int, help="shortcut for --set data.stride=...")
-    run.add_argument("--scale", type=float, help="shortcut for --set data.scale=...")
+    run.add_argument("--max-frames", type=count_at_least(1), help="shortcut for --set data.max_frames=...")
+    run.add_argument("--stride", type=count_at_least(1), help="shortcut for --set data.stride=...")
+    run.add_argument("--scale", type=positive_number, help="shortcut for --set data.scale=...")
     run.add_argument("--viewer", action="store_true", help="show the map live in a web browser (viser)")
     run.add_argument("--viewer-host", default="127.0.0.1", help="--viewer: address to listen on")
     run.add_argument("--viewer-port", type=int, default=8080, help="--viewer: port")
@@ -216,8 +251,9 @@ def build_parser() -> Parser:
     ren = sub.add_parser("render", help="render a run's static and dynamic maps at any frame's pose and time")
     ren.add_argument("--run", required=True, help="run directory written by 'd2gslam run'")
     ren.add_argument("--out", required=True, help="folder for rgb/, depth/ (and video.mp4); must not hold files")
-    ren.add_argument("--frame", type=int, help="render only this frame (index into trajectory.txt); default: all")
-    ren.add_argument("--time", type=float,
+    ren.add_argument("--frame", type=count_at_least(0),
+                     help="render only this frame (index into trajectory.txt); default: all")
+    ren.add_argument("--time", type=finite_number,
                      help="slice the dynamic Gaussians at this time, seconds since the first frame (default: "
                           "each frame's own time)")
     ren.add_argument("--data", help="the run's input folder: also write video.mp4, input beside render")
@@ -225,12 +261,14 @@ def build_parser() -> Parser:
     ren.add_argument("--quiet", action="store_true", help="no progress lines")
     ren.set_defaults(func=cmd_render)
 
-    mesh = sub.add_parser("mesh", help="TSDF mesh of a run's static map (OUT/mesh.ply), scored against a ground-truth mesh")
+    mesh = sub.add_parser("mesh",
+                          help="TSDF mesh of a run's static map (OUT/mesh.ply), scored against a ground-truth mesh")
     mesh.add_argument("--run", required=True, help="run directory written by 'd2gslam run'")
     mesh.add_argument("--data", help="the run's input folder with mesh.ply (synthetic sequences): score the mesh")
-    mesh.add_argument("--voxel", type=float, default=0.02, help="TSDF voxel size, metres")
-    mesh.add_argument("--depth-max", type=float, default=5.0, help="fuse rendered depth up to this, metres")
-    mesh.add_argument("--samples", type=int, default=200000, help="points sampled on each mesh for the scores")
+    mesh.add_argument("--voxel", type=positive_number, default=0.02, help="TSDF voxel size, metres")
+    mesh.add_argument("--depth-max", type=positive_number, default=5.0, help="fuse rendered depth up to this, metres")
+    mesh.add_argument("--samples", type=count_at_least(1), default=200000,
+                      help="points sampled on each mesh for the scores")
     mesh.add_argument("--device", default="cpu", help="where the static map is rendered")
     mesh.add_argument("--quiet", action="store_true", help="no progress lines")
     mesh.set_defaults(func=cmd_mesh)
@@ -239,19 +277,19 @@ def build_parser() -> Parser:
     view.add_argument("run", help="run directory written by 'd2gslam run'")
     view.add_argument("--data", help="the run's input folder: frame images and the ground-truth trajectory")
     view.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0 exposes the viewer)")
-    view.add_argument("--port", type=int, default=8080)
+    view.add_argument("--port", type=int, default=8080, help="port to listen on (0: any free one)")
     view.add_argument("--points", action="store_true", help="draw Gaussians as points instead of splats")
-    view.add_argument("--fps", type=float, default=10.0, help="frames per second while playing")
+    view.add_argument("--fps", type=positive_number, default=10.0, help="frames per second while playing")
     view.add_argument("--device", default="cpu", help="where the dynamic map is sliced")
     view.set_defaults(func=cmd_view)
 
     demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
     demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")
     demo.add_argument("--size", default="64x48")
-    demo.add_argument("--frames", type=int, default=60)
+    demo.add_argument("--frames", type=count_at_least(1), default=60)
     demo.add_argument("--movers", action="store_true",
                       help="include the moving objects (separated, and modelled with 4D Gaussians)")
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seed", type=count_at_least(0), default=0)
     demo.add_argument("--device", default="cpu")
     demo.set_defaults(func=cmd_demo)
     return parser
@@ -276,6 +314,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("d2gslam: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of the output went away (``d2gslam eval ... | head``): stop quietly, and
+        # keep Python from failing again when it flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

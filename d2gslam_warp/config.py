@@ -6,9 +6,12 @@ all. Loading is strict: an unknown key, a value of the wrong type or a value out
 """
 
 import dataclasses
+import difflib
 import json
+import math
 import types
 import typing
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -459,6 +462,8 @@ def check_value(value: Any, tp: Any, key: str) -> Any:
             value = parse_float(value, key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise InputError(f"{key}: expected a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -478,7 +483,7 @@ def build_section(cls: type, values: Any, prefix: str) -> Any:
     for key, value in values.items():
         dotted = f"{prefix}{key}"
         if key not in types_:
-            raise InputError(f"{dotted}: unknown config key")
+            raise InputError(f"{dotted}: unknown config key{closest_key(str(dotted))}")
         tp = types_[key]
         kwargs[key] = build_section(tp, value, f"{dotted}.") if is_section(tp) else check_value(value, tp, dotted)
     return cls(**kwargs)
@@ -489,12 +494,19 @@ def config_to_dict(config: Any) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
+def closest_key(key: str) -> str:
+    """"; did you mean 'a.b'?" for the known dotted key most like ``key``, or "" for none close."""
+    known = [dotted for dotted, *_ in config_reference()]
+    match = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return f"; did you mean {match[0]!r}?" if match else ""
+
+
 def apply_override(tree: dict[str, Any], assignment: str) -> None:
     """Apply one ``a.b=value`` override to a nested dict; the value is parsed as YAML."""
     key, sep, raw = assignment.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise InputError(f"--set {assignment}: expected key=value, e.g. data.stride=2")
+        raise InputError(f"{assignment!r}: expected key=value, e.g. data.stride=2")
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError:
@@ -506,7 +518,7 @@ def apply_override(tree: dict[str, Any], assignment: str) -> None:
         types_ = field_types(cls)
         dotted = ".".join(parts[: depth + 1])
         if part not in types_:
-            raise InputError(f"{dotted}: unknown config key")
+            raise InputError(f"{dotted}: unknown config key{closest_key(key)}")
         if depth == len(parts) - 1:
             if is_section(types_[part]):
                 raise InputError(f"{dotted}: is a section; set one of its keys, e.g. {dotted}.<key>=value")
@@ -615,6 +627,30 @@ def validate(config: Config) -> Config:
     return config
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A mapping that names one key twice (``line``: 1-based line of the second)."""
+
+    def __init__(self, message: str, line: int):
+        super().__init__(message)
+        self.line = line
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a mapping that names a key twice (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if not isinstance(key, Hashable):
+                continue  # the safe loader refuses it with its own message
+            if key in seen:
+                raise DuplicateKeyError(f"duplicate key {key!r} (first at line {seen[key]})", line)
+            seen[key] = line
+        return super().construct_mapping(node, deep)
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
     """Load a config file (None: the defaults), apply ``key=value`` overrides, validate.
 
@@ -630,7 +666,11 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
         if not path.is_file():
             raise InputError(f"{path}: config file not found")
         try:
-            loaded = yaml.safe_load(path.read_text())
+            loaded = yaml.load(path.read_text(encoding="utf-8"), Loader=UniqueKeyLoader)
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        except DuplicateKeyError as exc:
+            raise InputError(f"{path}:{exc.line}: {exc}") from None
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             where = f":{mark.line + 1}" if mark is not None else ""

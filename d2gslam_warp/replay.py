@@ -20,13 +20,13 @@ from d2gslam_warp.device import check_device
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.geometry.se3 import se3_inverse
+from d2gslam_warp.io.claim import fresh_output
 from d2gslam_warp.io.dynamic_npz import read_dynamic_npz
 from d2gslam_warp.io.image import write_image
 from d2gslam_warp.io.ply import read_gaussians_ply
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import Camera, DynamicGaussians, StaticGaussians, render
-from d2gslam_warp.run import check_output_dir
 
 DEPTH_SCALE = 5000.0
 """Depth PNG units per metre (the TUM convention)."""
@@ -104,25 +104,34 @@ def render_run(run_dir: str | Path, out_dir: str | Path, frame: int | None = Non
         raise InputError(f"--frame: the run has frames 0 to {n - 1}, got {frame}")
     indices = range(n) if frame is None else [frame]
     inputs = input_frames(data_dir, maps.timestamps[list(indices)]) if data_dir else None
-    out = Path(out_dir)
-    check_output_dir(out)
-    (out / "rgb").mkdir(parents=True, exist_ok=True)
-    (out / "depth").mkdir(exist_ok=True)
+    with fresh_output(out_dir, "render") as out:
+        write_renders(maps, indices, inputs, time, device, out, progress)
+    return len(indices)
+
+
+def write_renders(maps: RunMaps, indices, inputs: list[Path] | None, time: float | None, device: str, out: Path,
+                  progress: bool) -> None:
+    """Render ``indices`` into the empty folder ``out`` (``rgb/``, ``depth/`` and, with the input
+    images ``inputs``, ``video.mp4`` of input beside render)."""
+    (out / "rgb").mkdir()
+    (out / "depth").mkdir()
     k = maps.intrinsics
     video = None
     if inputs is not None:
         video = cv2.VideoWriter(str(out / "video.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (2 * k.width, k.height))
-    for j, i in enumerate(track(indices, len(indices), "rendering", enabled=progress)):
-        color, depth = render_frame(maps, i, time, device)
-        name = f"{maps.timestamps[i]:.6f}.png"
-        bgr = cv2.cvtColor(color, cv2.COLOR_RGB2BGR)
-        write_image(out / "rgb" / name, bgr)
-        write_image(out / "depth" / name, np.clip(depth * DEPTH_SCALE + 0.5, 0, 65535).astype(np.uint16))
+    try:
+        for j, i in enumerate(track(indices, len(indices), "rendering", enabled=progress)):
+            color, depth = render_frame(maps, i, time, device)
+            name = f"{maps.timestamps[i]:.6f}.png"
+            bgr = cv2.cvtColor(color, cv2.COLOR_RGB2BGR)
+            write_image(out / "rgb" / name, bgr)
+            write_image(out / "depth" / name, np.clip(depth * DEPTH_SCALE + 0.5, 0, 65535).astype(np.uint16))
+            if video is not None:
+                shown = cv2.imread(str(inputs[j]), cv2.IMREAD_COLOR)
+                if shown is None:
+                    raise InputError(f"{inputs[j]}: unreadable image")
+                side = cv2.resize(shown, (k.width, k.height), interpolation=cv2.INTER_AREA)
+                video.write(np.concatenate([side, bgr], 1))
+    finally:
         if video is not None:
-            shown = cv2.imread(str(inputs[j]), cv2.IMREAD_COLOR)
-            if shown is None:
-                raise InputError(f"{inputs[j]}: unreadable image")
-            video.write(np.concatenate([cv2.resize(shown, (k.width, k.height), interpolation=cv2.INTER_AREA), bgr], 1))
-    if video is not None:
-        video.release()
-    return len(indices)
+            video.release()

@@ -1,7 +1,7 @@
 """``d2gslam run``: validate the input, run the SLAM pipeline, write the run directory.
 
 Run directory (written only after every frame was processed, into a folder that did not exist or
-was empty):
+was empty, and that the run owns while it works: ``io/claim.py``):
 
 * ``OUT/config.yaml``: the fully resolved config.
 * ``OUT/trajectory.txt``: camera-to-world pose of every input frame, TUM format, rgb timestamps.
@@ -22,7 +22,6 @@ the masks settled so far (``io/mask_store.py``); the finished run moves the mask
 The pipeline itself is ``pipeline.py``; this module reads it only through its view.
 """
 
-import json
 import shutil
 import statistics
 import sys
@@ -44,7 +43,9 @@ from d2gslam_warp.eval.reconstruction import frame_scores, mean_scores, render_q
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
+from d2gslam_warp.io.claim import claim_folder
 from d2gslam_warp.io.dynamic_npz import write_dynamic_npz
+from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.io.mask_store import MaskStore
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
@@ -62,12 +63,6 @@ from d2gslam_warp.warp_interop import load_kernels
 BACKGROUND_MARGIN = 4
 """The background whose dynamic-map cover ``metrics.json`` reports starts this many pixels (at
 640x480; scaled with the image size, at least 1) outside the moving region."""
-
-
-def check_output_dir(out: Path) -> None:
-    """Refuse an output folder that already holds files, so no earlier result is overwritten."""
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(f"{out}: output folder exists and is not empty; choose another --out or remove it")
 
 
 def check_frames(sequence: Sequence, progress: bool) -> None:
@@ -167,18 +162,16 @@ class RunState:
         self.online = list(state["online"])
 
 
-def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool) -> tuple[RunState, str]:
+def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool, source: dict
+                    ) -> tuple[RunState, str]:
     """A fresh run state, or (``resume``) the one in ``out``'s checkpoint (which must have been
-    written with the same config, progress lines aside); and the config text checkpoints carry."""
+    written with the same config, progress lines aside, and for the same input ``source``); and
+    the config text checkpoints carry."""
     config_yaml = dump_config(replace(config, run=replace(config.run, progress=True)))
-    if not resume:
-        check_output_dir(out)
-    elif not out.is_dir():
-        raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
     pipeline = Pipeline(config, config.run.device)
     state = RunState(pipeline, MaskStore(out, sequence.timestamps, pipeline.view().revision_window))
     if resume:
-        state.load_state_dict(load_checkpoint(out, config_yaml))
+        state.load_state_dict(load_checkpoint(out, config_yaml, source))
     return state, config_yaml
 
 
@@ -210,7 +203,17 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     out = Path(out_dir)
     check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
-    state, config_yaml = start_or_resume(config, sequence, out, resume)
+    if resume and not out.is_dir():
+        raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
+    with claim_folder(out, "run", fresh=not resume, hint=" (--resume continues an interrupted run)"):
+        return run_claimed(config, sequence, data_dir, out, resume, viewer)
+
+
+def run_claimed(config: Config, sequence: Sequence, data_dir: str | Path, out: Path, resume: bool,
+                viewer) -> dict:
+    """:func:`run` in its claimed output folder."""
+    source = {"data": str(Path(data_dir).resolve()), "fingerprint": sequence.fingerprint()}
+    state, config_yaml = start_or_resume(config, sequence, out, resume, source)
     if state.next_frame > len(sequence):
         raise InputError(f"{out / CHECKPOINT}: {state.next_frame} frames done, but {data_dir} has {len(sequence)}")
     check_frames(sequence, config.run.progress)
@@ -233,7 +236,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
             state.online.append(mask_scores(masks.latest(), frame.motion_mask_gt))
         if every and (i + 1) % every == 0 and i + 1 < len(sequence):
             state.next_frame = i + 1
-            save_checkpoint(out, state.state_dict(), config_yaml)
+            save_checkpoint(out, state.state_dict(), config_yaml, source)
         if viewer is not None:
             viewer.offer(view, frame.rgb, masks.latest(), force=i + 1 == len(sequence))
     loop_s = time.perf_counter() - loop_start
@@ -275,14 +278,18 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
 
 def write_run_directory(out: Path, config: Config, sequence: Sequence, poses_wc: np.ndarray, view: PipelineView,
                         metrics: dict) -> None:
-    """Write the run directory's files (module docstring) and remove the checkpoint."""
+    """Write the run directory's files (module docstring) and remove the checkpoint; the number of
+    Gaussians of each map left out for a non-finite parameter goes into ``metrics``
+    (``map_non_finite_left_out``)."""
     (out / "map").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", dump_config(config))
     write_tum_trajectory(out / "trajectory.txt", sequence.timestamps, poses_wc, header="T_wc, rgb timestamps")
     write_text_atomic(out / "intrinsics.json", intrinsics_json(sequence.intrinsics))
     g = view.static_gaussians()
-    write_gaussians_ply(out / "map" / "static.ply", g.means, g.log_scales, g.quats, g.opacity_logits, g.colors)
+    left_out = {"static": write_gaussians_ply(out / "map" / "static.ply", g.means, g.log_scales, g.quats,
+                                              g.opacity_logits, g.colors)}
     if view.dynamic_enabled:
-        write_dynamic_npz(out / "map" / "dynamic.npz", view.dynamic_map(), view.first_timestamp)
-    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+        left_out["dynamic"] = write_dynamic_npz(out / "map" / "dynamic.npz", view.dynamic_map(), view.first_timestamp)
+    metrics["map_non_finite_left_out"] = left_out
+    write_text_atomic(out / "metrics.json", json_text(metrics))
     shutil.rmtree(out / CHECKPOINT.parent, ignore_errors=True)

@@ -7,7 +7,6 @@ colour; on the CPU), and marching cubes extracts the mesh, in the run's world fr
 camera), metres. Written to ``OUT/mesh.ply`` (binary PLY with vertex colours and normals).
 """
 
-import json
 import os
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import torch
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.atomic import replaced_atomically
+from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.progress import track
 from d2gslam_warp.render import Camera, render
 from d2gslam_warp.replay import RunMaps
@@ -96,10 +96,15 @@ def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, vox
     and return the scores (else an empty dict). The ground-truth mesh is moved into the run's frame
     through the first frame, whose estimated pose defines that frame: ``T_run_gt = T_wc_run[0]
     inverse(T_wc_gt[0])`` (an SE(3) fit of the trajectories, as for the ATE, leaves the rotation about
-    a short, nearly straight path poorly fixed)."""
+    a short, nearly straight path poorly fixed).
+
+    The run directory is claimed while the mesh is made (``io/claim.py``), and its two files are
+    replaced together: the old ``mesh_metrics.json`` goes before the new ``mesh.ply`` is written,
+    so a score never sits beside a mesh it was not computed from."""
     from d2gslam_warp.device import check_device
     from d2gslam_warp.eval.mesh import depth_l1, sample_points, surface_metrics
     from d2gslam_warp.eval.trajectory import match_trajectories
+    from d2gslam_warp.io.claim import claim_folder
     from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic
     from d2gslam_warp.replay import load_run
 
@@ -120,18 +125,21 @@ def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, vox
         run_first, gt_first = match_trajectories(maps.timestamps[:1], maps.poses_wc[:1], t_gt, T_gt, 0.02, 1,
                                                  ("the run's first frame", str(Path(data_dir) / "groundtruth.txt")))
         T_run_gt = run_first[0] @ np.linalg.inv(gt_first[0])
-    mesh = fuse_static_map(maps, voxel, depth_max, device, progress)
     out = Path(run_dir)
-    write_mesh(out / "mesh.ply", mesh)
-    if gt_mesh is None:
-        return {}
-    gt_vertices = gt_mesh[0] @ T_run_gt[:3, :3].T + T_run_gt[:3, 3]
-    rec = (mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy().astype(np.int64))
-    if len(rec[1]) == 0:
-        raise InputError(f"{out}: the static map gave an empty mesh (nothing rendered within --depth-max)")
-    scores = surface_metrics(sample_points(*rec, samples), sample_points(gt_vertices, gt_mesh[1], samples))
-    scores["depth_l1_m"] = depth_l1(rec, (gt_vertices, gt_mesh[1]), maps.poses_wc, maps.intrinsics)
-    scores.update({"voxel_m": voxel, "samples": samples, "vertices": int(len(rec[0])),
-                   "triangles": int(len(rec[1]))})
-    write_text_atomic(out / "mesh_metrics.json", json.dumps(scores, indent=2) + "\n")
+    with claim_folder(out, "mesh", fresh=False):
+        mesh = fuse_static_map(maps, voxel, depth_max, device, progress)
+        scores = {}
+        if gt_mesh is not None:
+            gt_vertices = gt_mesh[0] @ T_run_gt[:3, :3].T + T_run_gt[:3, 3]
+            rec = (mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy().astype(np.int64))
+            if len(rec[1]) == 0:
+                raise InputError(f"{out}: the static map gave an empty mesh (nothing rendered within --depth-max)")
+            scores = surface_metrics(sample_points(*rec, samples), sample_points(gt_vertices, gt_mesh[1], samples))
+            scores["depth_l1_m"] = depth_l1(rec, (gt_vertices, gt_mesh[1]), maps.poses_wc, maps.intrinsics)
+            scores.update({"voxel_m": voxel, "samples": samples, "vertices": int(len(rec[0])),
+                           "triangles": int(len(rec[1]))})
+        (out / "mesh_metrics.json").unlink(missing_ok=True)
+        write_mesh(out / "mesh.ply", mesh)
+        if scores:
+            write_text_atomic(out / "mesh_metrics.json", json_text(scores))
     return scores

@@ -15,6 +15,7 @@ import functools
 import importlib
 import os
 import pkgutil
+import sys
 from collections.abc import Callable
 
 import torch
@@ -24,16 +25,34 @@ from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.kernels.camera import PinholeCamera
 
 
+@functools.cache
+def init_warp() -> None:
+    """``wp.init()``, once. Where torch sees no CUDA device (so nothing can be run on one), Warp's
+    native warning that it found no CUDA driver, printed on every start, is silenced."""
+    if torch.cuda.is_available():
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def warp_device(tensor: torch.Tensor) -> "wp.Device":
     """The Warp device of a torch tensor (initialising Warp on first use)."""
-    wp.init()
+    init_warp()
     return wp.device_from_torch(tensor.device)
 
 
 def array(tensor: torch.Tensor, dtype=None) -> wp.array:
     """Zero-copy ``wp.array`` of a torch tensor, for Warp utilities that need one (e.g. sorting) and
     for the array fields of a ``@wp.struct`` argument (initialising Warp on first use)."""
-    wp.init()
+    init_warp()
     return wp.from_torch(tensor.detach(), dtype=dtype)
 
 
@@ -43,7 +62,7 @@ def warp_stream(stream: torch.cuda.Stream) -> "wp.Stream":
     of it is made and forgets it, with its graph capture and its sort's scratch buffer, when any
     such object is freed; so every launch and capture shares one object per stream (torch hands
     out streams from a small pool, so there are few)."""
-    wp.init()
+    init_warp()
     return wp.stream_from_torch(stream)
 
 
@@ -52,7 +71,7 @@ def torch_stream(device: torch.device):
     ``device`` (no-op on CPU); :func:`launch` picks that stream itself. It does not make that
     stream wait for Warp's own: nothing of this package runs there, and a wait on it inside a CUDA
     graph capture would be an illegal dependency on a stream outside the capture."""
-    wp.init()
+    init_warp()
     if device.type == "cuda":
         return wp.ScopedStream(warp_stream(torch.cuda.current_stream(device)), sync_enter=False)
     return contextlib.nullcontext()
@@ -64,7 +83,7 @@ def warp_capture(device: torch.device):
     current stream of ``device``, that registers the capture with Warp: its utilities then allocate
     their temporary buffers (the radix sort's) as allocations of the graph, released with it,
     instead of leaking one per capture."""
-    wp.init()
+    init_warp()
     stream = warp_stream(torch.cuda.current_stream(device))
     wp.capture_begin(stream=stream, external=True, capture_mode=wp.CaptureMode.THREAD_LOCAL)
     try:
@@ -78,7 +97,7 @@ def load_kernels(device: torch.device, before: Callable[[int], None] | None = No
     module of ``d2gslam_warp.kernels`` on ``device``, several at once, so that no frame waits for
     it later. ``before`` is called with the number of modules once Warp is initialised, just
     before the loading starts. Returns the modules' names."""
-    wp.init()
+    init_warp()
     package = importlib.import_module("d2gslam_warp.kernels")
     names = [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")]
     for name in names:
@@ -141,7 +160,7 @@ def _argument(kernel, name: str, declared: type, is_array: bool, value):
 
 def _placement(device: torch.device) -> dict:
     """``wp.launch`` keywords that run a kernel on torch's current stream of ``device``."""
-    wp.init()
+    init_warp()
     if device.type == "cuda":
         return {"stream": warp_stream(torch.cuda.current_stream(device))}
     return {"device": wp.device_from_torch(device)}

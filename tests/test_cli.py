@@ -3,8 +3,10 @@
 import contextlib
 import io
 import json
+import os
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -164,6 +166,24 @@ def test_existing_output_is_kept(make_tum_folder, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["precious.txt"]
 
 
+def test_a_second_run_into_the_same_folder_is_refused_while_the_first_works(make_tum_folder, tmp_path):
+    data, out = make_tum_folder(), tmp_path / "out"
+    first = subprocess.Popen([sys.executable, "-m", "d2gslam_warp.cli", "run", "--config", CONFIG, "--data", data,
+                              "--out", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while not (out / ".d2gslam.lock").exists():
+            assert first.poll() is None, first.communicate()
+            time.sleep(0.05)
+        assert_one_line_error(run_cmd(data, out), str(out), "in use by another d2gslam command ('run', pid")
+        assert_one_line_error(run_cmd(data, out, "--resume"), str(out), "in use")
+    finally:
+        stdout, stderr = first.communicate(timeout=600)
+    assert first.returncode == 0, stderr
+    assert json.loads(stdout)["frames"] == 4
+    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "intrinsics.json", "map", "masks",
+                                                      "metrics.json", "trajectory.txt"]
+
+
 def test_usage_error_is_one_line():
     assert_one_line_error(d2gslam("run", "--data", "x"), "--config")
     assert_one_line_error(d2gslam("generate", "synthetic", "--out", "/tmp/x", "--size", "big"), "--size")
@@ -172,6 +192,27 @@ def test_usage_error_is_one_line():
 def write_traj(path: Path, stamps, xs) -> Path:
     path.write_text("".join(f"{t:.6f} {x:.6f} 0 0 0 0 0 1\n" for t, x in zip(stamps, xs)))
     return path
+
+
+@pytest.mark.parametrize("args, option", [
+    (["eval", "--traj", "a", "--gt", "b", "--max-dt", "-1"], "--max-dt"),
+    (["eval", "--traj", "a", "--gt", "b", "--max-dt", "nan"], "--max-dt"),
+    (["render", "--run", "r", "--out", "o", "--time", "nan"], "--time"),
+    (["render", "--run", "r", "--out", "o", "--time", "inf"], "--time"),
+    (["render", "--run", "r", "--out", "o", "--frame", "-2"], "--frame"),
+    (["mesh", "--run", "r", "--voxel", "0"], "--voxel"),
+    (["mesh", "--run", "r", "--depth-max", "-inf"], "--depth-max"),
+    (["mesh", "--run", "r", "--samples", "0"], "--samples"),
+    (["view", "r", "--fps", "inf"], "--fps"),
+    (["run", "--config", "c", "--data", "d", "--out", "o", "--scale", "nan"], "--scale"),
+    (["run", "--config", "c", "--data", "d", "--out", "o", "--stride", "0"], "--stride"),
+    (["run", "--config", "c", "--data", "d", "--out", "o", "--max-frames", "1.5"], "--max-frames"),
+    (["demo", "--frames", "0"], "--frames"),
+    (["demo", "--seed", "-1"], "--seed"),
+])
+def test_malformed_numbers_in_options_are_refused_before_anything_runs(args, option, tmp_path):
+    result = d2gslam(*[str(tmp_path / a) if a in ("a", "b", "r", "o", "c", "d") else a for a in args])
+    assert_one_line_error(result, f"argument {option}:")
 
 
 def test_eval_without_overlap(tmp_path):
@@ -186,6 +227,19 @@ def test_eval_missing_and_malformed_files(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text("1.0 2.0 3.0\n")
     assert_one_line_error(d2gslam("eval", "--traj", bad, "--gt", gt), "bad.txt:1")
+
+
+def test_a_reader_that_goes_away_ends_the_command_without_a_traceback(tmp_path):
+    """``d2gslam eval ... | head``: the pipe's reader gone before the output is written."""
+    gt = write_traj(tmp_path / "gt.txt", np.arange(20) * 0.1, np.arange(20) * 0.01)
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        result = subprocess.run([sys.executable, "-m", "d2gslam_warp.cli", "eval", "--traj", gt, "--gt", gt],
+                                stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert result.returncode == 141 and result.stderr == "", result.stderr
 
 
 def test_eval_prints_required_keys(tmp_path):

@@ -92,6 +92,43 @@ def test_invalid_yaml_and_missing_file(tmp_path):
         load_config(tmp_path / "missing.yaml")
 
 
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf", "nan", "inf", "1e999"])
+def test_non_finite_numbers_are_refused_in_files_and_overrides(tmp_path, value):
+    with pytest.raises(InputError, match=r"--set mapping\.lr_means: expected a finite number"):
+        load_config(None, [f"mapping.lr_means={value}"])
+    path = write(tmp_path, f"dynamic:\n  time_sigma: {value}\n")
+    with pytest.raises(InputError, match=r"c.yaml: dynamic\.time_sigma: expected a finite number"):
+        load_config(path)
+
+
+def test_a_key_given_twice_in_a_file_is_refused_naming_both_lines(tmp_path):
+    with pytest.raises(InputError, match=r"c.yaml:4: duplicate key 'iterations' \(first at line 2\)"):
+        load_config(write(tmp_path, "mapping:\n  iterations: 5\n  densify_every: 3\n  iterations: 6\n"))
+    with pytest.raises(InputError, match=r"c.yaml:3: duplicate key 'data' \(first at line 1\)"):
+        load_config(write(tmp_path, "data:\n  stride: 2\ndata:\n  scale: 0.5\n"))
+
+
+def test_a_file_that_is_not_utf8_is_named(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_bytes(b"data:\n  stride: 2  # \xe9t\xe9\n")
+    with pytest.raises(InputError, match=r"c.yaml: not UTF-8 text \(byte 21\)"):
+        load_config(path)
+
+
+def test_messages_name_the_option_once_and_suggest_the_closest_key(tmp_path):
+    with pytest.raises(InputError) as info:
+        load_config(None, ["mapping.iterations"])
+    assert str(info.value) == "--set 'mapping.iterations': expected key=value, e.g. data.stride=2"
+    with pytest.raises(InputError) as info:
+        load_config(None, ["mapping.iteratons=5"])
+    assert str(info.value) == "--set mapping.iteratons: unknown config key; did you mean 'mapping.iterations'?"
+    with pytest.raises(InputError, match=r"data\.strid: unknown config key; did you mean 'data\.stride'\?"):
+        load_config(write(tmp_path, "data:\n  strid: 2\n"))
+    with pytest.raises(InputError) as info:
+        load_config(None, ["zzzz.qqqq=1"])
+    assert str(info.value) == "--set zzzz: unknown config key"
+
+
 def test_dump_round_trip(tmp_path):
     config = load_config(None, ["data.stride=3", "camera.fx=1", "camera.fy=2", "camera.cx=3", "camera.cy=4",
                                 "camera.width=5", "camera.height=6"])

@@ -13,7 +13,8 @@ import pytest
 import torch
 from test_cli import assert_one_line_error, d2gslam
 
-from d2gslam_warp.io.checkpoint import CHECKPOINT, FORMAT_VERSION
+from d2gslam_warp.config import dump_config, load_config
+from d2gslam_warp.io.checkpoint import CHECKPOINT, FORMAT_VERSION, save_checkpoint
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 from d2gslam_warp.pipeline import STAGE_NAMES
 
@@ -106,4 +107,18 @@ def test_a_checkpoint_of_another_format_version_is_one_line_exit_2(mover_synthet
     result = d2gslam("run", "--config", REPO_ROOT / REPO_CONFIG, "--data", mover_synthetic, "--out", out, "--resume")
     assert_one_line_error(result, f"checkpoint format {FORMAT_VERSION + 1}, this version of d2gslam reads format")
     assert str(out / CHECKPOINT) in result.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint"]
+
+
+@pytest.mark.parametrize("case", ["another folder", "changed frames"])
+def test_a_checkpoint_of_another_input_is_refused(mover_synthetic, tmp_path, case):
+    """--resume with a --data other than the checkpoint's, or with frames changed since: one line
+    naming the checkpoint's input, exit status 2, the checkpoint kept."""
+    out = tmp_path / "out"
+    config = dump_config(load_config(REPO_ROOT / REPO_CONFIG, ["run.progress=true"]))
+    data = str(tmp_path / "other") if case == "another folder" else str(Path(mover_synthetic).resolve())
+    save_checkpoint(out, {}, config, {"data": data, "fingerprint": "0" * 64})
+    result = d2gslam("run", "--config", REPO_ROOT / REPO_CONFIG, "--data", mover_synthetic, "--out", out, "--resume")
+    expected = f"resume with --data {data}" if case == "another folder" else f"the frames of {data} changed"
+    assert_one_line_error(result, str(out / CHECKPOINT), expected)
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint"]

@@ -1,6 +1,7 @@
 """The data types every reader produces: one RGB-D frame and a lazy sequence (with its
 :class:`~d2gslam_warp.geometry.camera.Intrinsics`)."""
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,6 +125,17 @@ class Sequence:
         return Frame(index=i, timestamp=rec.timestamp, rgb=rgb, depth=depth,
                      T_wc_gt=None if rec.T_wc_gt is None else rec.T_wc_gt.copy(),
                      motion_mask_gt=mask)
+
+    def fingerprint(self) -> str:
+        """SHA-256 (hex) of the kept frames' list: every frame's rgb timestamp, the names and byte
+        sizes of its colour, depth and mask files, and the scale and depth scale they are read with;
+        a changed list or file, or another stride, frame count or scale, changes it."""
+        digest = hashlib.sha256(f"{self.scale!r} {self.depth_scale!r} {len(self.records)}\n".encode())
+        for r in self.records:
+            files = (r.rgb_path, r.depth_path) + ((r.mask_path,) if r.mask_path is not None else ())
+            sizes = " ".join(f"{f.name} {f.stat().st_size if f.is_file() else -1}" for f in files)
+            digest.update(f"{r.timestamp:.6f} {sizes}\n".encode())
+        return digest.hexdigest()
 
     @property
     def timestamps(self) -> np.ndarray:

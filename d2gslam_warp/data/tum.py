@@ -34,18 +34,27 @@ TUM_CAMERAS: dict[str, Intrinsics] = {
 
 
 def read_file_list(path: Path) -> tuple[np.ndarray, list[Path]]:
-    """Read a TUM image list (``timestamp relative/path`` per line).
+    """Read a TUM image list (``timestamp relative/path`` per line, UTF-8).
 
     Args:
         path: ``rgb.txt``, ``depth.txt`` or ``masks.txt``.
 
     Returns:
         ``(timestamps, files)``: [N] float64 seconds in increasing order and the absolute paths.
+
+    Raises:
+        InputError: a missing or non-UTF-8 file, a malformed or non-finite line, no entries, or two
+            entries whose timestamps are equal to the microsecond (the precision of the names of
+            the files a run writes per frame, which would overwrite each other).
     """
     if not path.is_file():
         raise InputError(f"{path}: list file not found")
-    stamps, files = [], []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    stamps, files, lines = [], [], []
+    for lineno, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -58,9 +67,15 @@ def read_file_list(path: Path) -> tuple[np.ndarray, list[Path]]:
             raise InputError(f"{path}:{lineno}: expected 'timestamp path'")
         stamps.append(stamp)
         files.append(path.parent / parts[1])
+        lines.append(lineno)
     if not stamps:
         raise InputError(f"{path}: lists no images")
     order = np.argsort(stamps, kind="stable")
+    for a, b in zip(order[:-1], order[1:]):
+        if f"{stamps[a]:.6f}" == f"{stamps[b]:.6f}":
+            first, second = sorted((lines[a], lines[b]))
+            raise InputError(f"{path}:{first} and line {second}: the same timestamp {stamps[a]:.6f} (to the "
+                             "microsecond); every frame needs its own")
     return np.asarray(stamps, np.float64)[order], [files[i] for i in order]
 
 
@@ -74,11 +89,15 @@ def intrinsics_json(intrinsics: Intrinsics) -> str:
 def read_intrinsics_json(path: Path) -> Intrinsics:
     """Intrinsics from an ``intrinsics.json`` with keys fx fy cx cy width height [distortion]."""
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
         return Intrinsics(float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]),
                           int(data["width"]), int(data["height"]),
                           distortion=tuple(float(d) for d in data.get("distortion", ())))
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except InputError as exc:
+        raise InputError(f"{path}: {str(exc).removeprefix('intrinsics: ')}") from None
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError) as exc:
         raise InputError(f"{path}: invalid intrinsics file ({type(exc).__name__}: {exc})") from None
 
 

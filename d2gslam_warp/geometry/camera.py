@@ -5,6 +5,7 @@ centres at integer coordinates. ``K`` is the 3x3 intrinsic matrix ``[[fx, s, cx]
 [0, 0, 1]]`` in pixels (the skew ``s`` is usually 0).
 """
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -27,7 +28,7 @@ class Intrinsics:
             readers report them, they do not undistort.
 
     Raises:
-        InputError: a non-positive focal length, image size or near plane.
+        InputError: a non-finite value, or a non-positive focal length, image size or near plane.
     """
 
     fx: float
@@ -40,6 +41,11 @@ class Intrinsics:
     distortion: tuple[float, ...] = ()
 
     def __post_init__(self):
+        values = {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "near": self.near}
+        values.update({f"distortion[{i}]": d for i, d in enumerate(self.distortion)})
+        for name, value in values.items():
+            if not math.isfinite(value):
+                raise InputError(f"intrinsics: {name} must be a finite number, got {value}")
         if not (self.fx > 0 and self.fy > 0):
             raise InputError(f"intrinsics: fx and fy must be positive, got fx={self.fx} fy={self.fy}")
         if not (self.width > 0 and self.height > 0):

@@ -5,6 +5,8 @@ weights_only=True)`` reads it; no object is pickled):
 
 * ``format_version``: ``FORMAT_VERSION``; a file of another version is refused.
 * ``config``: the resolved config it was written with (YAML); resuming needs the same one.
+* ``input``: the run's input, ``{"data": resolved folder, "fingerprint": Sequence.fingerprint()}``;
+  resuming needs the same folder with the same frames.
 * ``rng``: the global torch and numpy random states.
 * ``state``: what the run loop saves: the index of the next frame, each pipeline stage's
   ``state_dict`` by name, the per-frame statistics and the masks still in memory.
@@ -25,7 +27,7 @@ from d2gslam_warp.io.atomic import replaced_atomically
 CHECKPOINT = Path("checkpoint") / "state.pt"
 """Path of the checkpoint inside the run directory."""
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """Version of the checkpoint layout; raise it whenever a stage's ``state_dict`` changes shape."""
 
 
@@ -57,23 +59,25 @@ def restore_random_states(rng: dict) -> None:
                          n["cached_gaussian"]))
 
 
-def save_checkpoint(out: Path, state: dict, config_yaml: str) -> None:
+def save_checkpoint(out: Path, state: dict, config_yaml: str, source: dict) -> None:
     """Write the run loop's ``state`` (plain values) to ``out / CHECKPOINT`` atomically, with the
-    config and the current global random states."""
+    config, the input ``source`` (``{"data": folder, "fingerprint": hex}``) and the current global
+    random states."""
     path = out / CHECKPOINT
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format_version": FORMAT_VERSION, "config": config_yaml, "rng": random_states(), "state": state}
+    payload = {"format_version": FORMAT_VERSION, "config": config_yaml, "input": source, "rng": random_states(),
+               "state": state}
     with replaced_atomically(path) as tmp:
         torch.save(payload, tmp)
 
 
-def load_checkpoint(out: Path, config_yaml: str) -> dict:
+def load_checkpoint(out: Path, config_yaml: str, source: dict) -> dict:
     """The run loop's state from the checkpoint of the run directory ``out``, with the global
     random states restored.
 
     Raises:
         InputError: no checkpoint, an unreadable one, one of another format version, or one
-            written with another config.
+            written with another config or for another input than ``source``.
     """
     path = out / CHECKPOINT
     if not path.is_file():
@@ -91,5 +95,12 @@ def load_checkpoint(out: Path, config_yaml: str) -> dict:
         key = first_difference(yaml.safe_load(payload["config"]), yaml.safe_load(config_yaml))
         raise InputError(f"{path}: written with a different config ({key} differs); resume with the same "
                          "--config and --set options")
+    written = payload["input"]
+    if written["data"] != source["data"]:
+        raise InputError(f"{path}: written for the input {written['data']}, not {source['data']}; resume with "
+                         f"--data {written['data']}")
+    if written["fingerprint"] != source["fingerprint"]:
+        raise InputError(f"{path}: the frames of {source['data']} changed since this checkpoint (their list, "
+                         "timestamps or file sizes); start the run again without --resume")
     restore_random_states(payload["rng"])
     return payload["state"]

@@ -73,8 +73,9 @@ def _write_bytes_atomic(path: Path, chunks: list[bytes]) -> None:
             f.write(chunk)
 
 
-def write_gaussians_ply(path: str | os.PathLike, means, log_scales, quats, opacity_logits, colors) -> None:
-    """Write static Gaussians (numpy arrays or torch tensors) as a 3DGS PLY file, atomically.
+def write_gaussians_ply(path: str | os.PathLike, means, log_scales, quats, opacity_logits, colors) -> int:
+    """Write static Gaussians (numpy arrays or torch tensors) as a 3DGS PLY file, atomically,
+    leaving out those with a non-finite parameter; returns how many were left out.
 
     Args:
         path: destination file; replaced only once the new file is complete.
@@ -93,8 +94,10 @@ def write_gaussians_ply(path: str | os.PathLike, means, log_scales, quats, opaci
     f_dc = ((colors.astype(np.float64) - 0.5) / SH_C0).astype(np.float32)
     columns = np.concatenate([means, np.zeros((n, 3), np.float32), f_dc, opacity_logits[:, None], log_scales, quats],
                              axis=1)
-    vertices = np.ascontiguousarray(columns).view(_vertex_dtype(PROPERTIES)).reshape(n)
-    _write_bytes_atomic(Path(path), [_header(n), vertices.tobytes()])
+    columns = columns[np.isfinite(columns).all(axis=1)]
+    vertices = np.ascontiguousarray(columns).view(_vertex_dtype(PROPERTIES)).reshape(len(columns))
+    _write_bytes_atomic(Path(path), [_header(len(columns)), vertices.tobytes()])
+    return n - len(columns)
 
 
 def _fields_dtype(path: Path, fields: list[tuple[str, str]]) -> np.dtype:
@@ -159,7 +162,11 @@ def _read_vertices(path: Path) -> np.ndarray:
     if len(data) != count * dtype.itemsize:
         raise InputError(f"{path}: PLY body has {len(data)} bytes, expected {count * dtype.itemsize} "
                          f"for {count} vertices")
-    return np.frombuffer(data, dtype=dtype, count=count)
+    vertices = np.frombuffer(data, dtype=dtype, count=count)
+    for name in REQUIRED:
+        if not np.isfinite(vertices[name]).all():
+            raise InputError(f"{path}: PLY property {name} holds non-finite values")
+    return vertices
 
 
 def _stack(vertices: np.ndarray, names: list[str]) -> np.ndarray:
@@ -180,7 +187,7 @@ def read_gaussians_ply(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
     Raises:
         InputError: the file is missing, unreadable, not a binary little-endian PLY, lacks one of
-            the properties, or its body does not match its header.
+            the properties, holds a non-finite value in one, or its body does not match its header.
     """
     path = Path(path)
     vertices = _read_vertices(path)

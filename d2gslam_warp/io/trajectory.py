@@ -57,14 +57,18 @@ def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
         camera-to-world poses.
 
     Raises:
-        InputError: the file is missing, a line does not have 8 numbers, a quaternion is zero,
-            or the file holds no pose.
+        InputError: the file is missing or not UTF-8, a line does not have 8 finite numbers, a
+            quaternion is zero, or the file holds no pose.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: trajectory file not found")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     values = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -102,12 +106,19 @@ def write_tum_trajectory(path: str | os.PathLike, timestamps: np.ndarray, T_wc: 
         timestamps: [N] seconds.
         T_wc: [N, 4, 4] camera-to-world poses.
         header: optional comment written as ``# header`` on the first line.
+
+    A pose with a non-finite entry (a lost frame) is left out, and a comment line names how many
+    and the first one's timestamp: the file never holds ``nan`` or ``inf``.
     """
     timestamps = np.asarray(timestamps, dtype=np.float64)
     T_wc = np.asarray(T_wc, dtype=np.float64)
     if T_wc.ndim != 3 or T_wc.shape[1:] != (4, 4) or len(T_wc) != len(timestamps):
         raise ValueError(f"expected [N] timestamps and [N, 4, 4] poses, got {timestamps.shape}, {T_wc.shape}")
-    text = format_tum_trajectory(timestamps, T_wc)
+    finite = np.isfinite(T_wc).all(axis=(1, 2)) & np.isfinite(timestamps)
+    text = format_tum_trajectory(timestamps[finite], T_wc[finite]) if finite.any() else ""
+    if not finite.all():
+        lost = timestamps[~finite]
+        text = (f"# {len(lost)} frames without a finite pose left out, the first at {lost[0]:.6f}\n") + text
     if header:
         text = f"# {header}\n" + text
     write_text_atomic(path, text)

@@ -18,6 +18,8 @@ the dynamic map, the trajectories and the frustums, and the mask overlay.
 """
 
 import math
+import os
+import socket
 import threading
 
 import numpy as np
@@ -199,15 +201,43 @@ def check_port(port: int, flag: str) -> None:
         raise InputError(f"{flag}: must be 0 to 65535, got {port}")
 
 
+def free_port(host: str, port: int, flag: str) -> int:
+    """Bind a socket to ``host:port`` the way the server will, and release it: the port itself,
+    or for 0 a free one. Checked here because the server binds in a thread of its own, where a
+    failure (an unknown host, a port in use at the top of the range) ends that thread and leaves
+    the caller waiting; and because it would silently move to the next port when this one is used.
+
+    Raises:
+        InputError: the host cannot be resolved, or the address cannot be bound.
+    """
+    from d2gslam_warp.errors import InputError
+
+    host_flag = flag.replace("port", "host")
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+    except (socket.gaierror, UnicodeError) as exc:
+        raise InputError(f"{host_flag} {host!r}: cannot resolve the host ({getattr(exc, 'strerror', None) or exc})"
+                         ) from None
+    with socket.socket(family, kind, proto) as probe:
+        if os.name == "posix":
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            raise InputError(f"{host}:{port} ({flag}): cannot listen ({exc.strerror or exc})") from None
+        return probe.getsockname()[1]
+
+
 def listen(host: str, port: int, flag: str = "--port") -> viser.ViserServer:
     """A viser server on ``host:port`` (0: any free port); ``flag`` names the port option in errors.
 
     Raises:
-        InputError: a port outside 0-65535, or the address cannot be listened on.
+        InputError: a port outside 0-65535, an unknown host, or an address that cannot be listened on.
     """
     from d2gslam_warp.errors import InputError
 
     check_port(port, flag)
+    port = free_port(host, port, flag)
     try:
         return viser.ViserServer(host=host, port=port, verbose=False)
     except OSError as exc:

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from d2gslam_warp.data.association import associate_timestamps
-from d2gslam_warp.data.tum import TUM_CAMERAS, open_tum_sequence, read_file_list
+from d2gslam_warp.data.tum import TUM_CAMERAS, open_tum_sequence, read_file_list, read_intrinsics_json
 from d2gslam_warp.errors import InputError
 
 
@@ -133,3 +133,36 @@ def test_other_depth_types_are_named(tmp_path):
     cv2.imwrite(str(path), np.zeros((6, 8), np.uint8))
     with pytest.raises(InputError, match="16-bit .*uint8"):
         read_depth(path, 5000.0)
+
+
+@pytest.mark.parametrize("second", ["1.000000", "1.0000004", "0.99999951"])
+def test_two_frames_with_one_timestamp_are_refused_naming_both_lines(tmp_path, second):
+    """Timestamps equal to the microsecond name the same per-frame files: refused, both lines named."""
+    listing = tmp_path / "rgb.txt"
+    listing.write_text(f"# rgb\n1.000000 rgb/a.png\n1.033333 rgb/b.png\n{second} rgb/c.png\n")
+    with pytest.raises(InputError, match=r"rgb.txt:2 and line 4: the same timestamp 1.000000"):
+        read_file_list(listing)
+    listing.write_text("1.000000 rgb/a.png\n1.000001 rgb/b.png\n")
+    assert read_file_list(listing)[0].tolist() == [1.0, 1.000001]
+
+
+def test_a_list_that_is_not_utf8_is_named(tmp_path):
+    listing = tmp_path / "depth.txt"
+    listing.write_bytes(b"# depth\n1.0 depth/\xff\xfe.png\n")
+    with pytest.raises(InputError, match=r"depth.txt: not UTF-8 text \(byte 18\)"):
+        read_file_list(listing)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('{"fx": -5, "fy": 5, "cx": 1, "cy": 1, "width": 4, "height": 4}', "fx and fy must be positive"),
+    ('{"fx": Infinity, "fy": 5, "cx": 1, "cy": 1, "width": 4, "height": 4}', "fx must be a finite number"),
+    ('{"fx": 5, "fy": 5, "cx": NaN, "cy": 1, "width": 4, "height": 4}', "cx must be a finite number"),
+    ('{"fx": 5, "fy": 5, "cx": 1, "cy": 1, "width": Infinity, "height": 4}', "invalid intrinsics file"),
+    ('{"fx": 5}', "invalid intrinsics file"),
+])
+def test_bad_intrinsics_files_are_named(tmp_path, text, needle):
+    path = tmp_path / "intrinsics.json"
+    path.write_text(text)
+    with pytest.raises(InputError) as error:
+        read_intrinsics_json(path)
+    assert str(error.value).startswith(f"{path}: ") and needle in str(error.value), error.value

@@ -56,7 +56,10 @@ def test_backproject_principal_point_and_zero_depth():
 
 
 def test_intrinsics_name_the_bad_value_in_one_line():
-    for kwargs, needle in ((dict(fx=0.0), "fx=0.0"), (dict(height=0), "64x0"), (dict(near=-0.1), "near=-0.1")):
+    for kwargs, needle in ((dict(fx=0.0), "fx=0.0"), (dict(height=0), "64x0"), (dict(near=-0.1), "near=-0.1"),
+                           (dict(fx=float("inf")), "fx must be a finite number, got inf"),
+                           (dict(cy=float("nan")), "cy must be a finite number, got nan"),
+                           (dict(distortion=(0.1, float("-inf"))), r"distortion\[1\] must be a finite number")):
         values = dict(fx=50.0, fy=50.0, cx=31.5, cy=23.5, width=64, height=48) | kwargs
         with pytest.raises(InputError, match=needle) as error:
             Intrinsics(**values)

@@ -55,3 +55,34 @@ def test_bad_files_name_the_problem(tmp_path):
     np.savez(tmp_path / "shape.npz", time_origin=0.0, **arrays)
     with pytest.raises(InputError, match="colors"):
         read_dynamic_npz(tmp_path / "shape.npz")
+
+
+def test_the_file_holds_only_finite_values_and_non_finite_gaussians_are_left_out(tmp_path):
+    g = random_set(5)
+    g.means[1, 2] = float("nan")
+    g.colors[3, 0] = float("inf")
+    births = torch.tensor([-float("inf"), 0.0, 0.5, 1.0, 2.0])
+    dropped = write_dynamic_npz(tmp_path / "d.npz", DynamicGaussians(**vars(g) | {"births": births}), 10.0)
+    assert dropped == 2
+    with np.load(tmp_path / "d.npz") as data:
+        assert all(np.isfinite(data[k]).all() for k in data.files)
+    back, _ = read_dynamic_npz(tmp_path / "d.npz")
+    assert torch.equal(back.means, g.means[[0, 2, 4]]) and torch.equal(back.births, births[[0, 2, 4]])
+
+
+def test_a_truncated_or_non_finite_file_is_named(tmp_path):
+    write_dynamic_npz(tmp_path / "d.npz", random_set(50), 0.0)
+    whole = (tmp_path / "d.npz").read_bytes()
+    for cut in (len(whole) // 3, len(whole) - 30):
+        (tmp_path / "cut.npz").write_bytes(whole[:cut])
+        with pytest.raises(InputError, match="cut.npz: not a readable .npz file"):
+            read_dynamic_npz(tmp_path / "cut.npz")
+    arrays = {f: np.zeros((3, *tail), np.float32) for f, tail in DYNAMIC_SHAPES.items()}
+    arrays["opacity_logits"][1] = np.nan
+    np.savez(tmp_path / "nan.npz", time_origin=0.0, **arrays)
+    with pytest.raises(InputError, match="nan.npz: opacity_logits holds non-finite values"):
+        read_dynamic_npz(tmp_path / "nan.npz")
+    arrays["opacity_logits"][1] = 0.0
+    np.savez(tmp_path / "origin.npz", time_origin=np.inf, **arrays)
+    with pytest.raises(InputError, match="origin.npz: time_origin must be one finite number"):
+        read_dynamic_npz(tmp_path / "origin.npz")

@@ -119,3 +119,19 @@ def test_malformed_files_raise_input_error_naming_them(tmp_path, edit, message):
 def test_missing_file_is_input_error(tmp_path):
     with pytest.raises(InputError, match="absent.ply"):
         read_gaussians_ply(tmp_path / "absent.ply")
+
+
+def test_non_finite_gaussians_are_left_out_and_a_non_finite_file_is_refused(tmp_path):
+    g = _gaussians(6)
+    g["log_scales"][2, 1] = np.inf
+    g["quats"][4, 0] = np.nan
+    assert write_gaussians_ply(tmp_path / "g.ply", **g) == 2
+    back = read_gaussians_ply(tmp_path / "g.ply")
+    np.testing.assert_array_equal(back["means"], g["means"][[0, 1, 3, 5]])
+    data = bytearray((tmp_path / "g.ply").read_bytes())
+    body = data.index(b"end_header\n") + len(b"end_header\n")
+    at = body + 4 * PROPERTIES.index("opacity")  # the first vertex's opacity
+    data[at:at + 4] = np.float32(np.nan).tobytes()
+    (tmp_path / "nan.ply").write_bytes(bytes(data))
+    with pytest.raises(InputError, match="nan.ply: PLY property opacity holds non-finite values"):
+        read_gaussians_ply(tmp_path / "nan.ply")

@@ -50,3 +50,18 @@ def test_bad_files(tmp_path, text, where):
     path.write_text(text)
     with pytest.raises(InputError, match=f"bad.txt{where}" if where.startswith(":") else where):
         read_tum_trajectory(path)
+
+
+def test_lost_poses_are_left_out_and_counted_never_written_as_nan(tmp_path):
+    T = np.tile(np.eye(4), (4, 1, 1))
+    T[:, 0, 3] = [0.0, 0.1, 0.2, 0.3]
+    T[1, 1, 3] = np.nan
+    T[3, :3, :3] = np.inf
+    path = tmp_path / "trajectory.txt"
+    write_tum_trajectory(path, np.array([1.0, 1.5, 2.0, 2.5]), T, header="T_wc")
+    text = path.read_text()
+    assert "nan" not in text.lower() and "inf" not in text.lower()
+    assert text.splitlines()[:2] == ["# T_wc", "# 2 frames without a finite pose left out, the first at 1.500000"]
+    t, back = read_tum_trajectory(path)
+    np.testing.assert_array_equal(t, [1.0, 2.0])
+    np.testing.assert_allclose(back[:, 0, 3], [0.0, 0.2])

@@ -86,3 +86,24 @@ def test_bad_viewer_arguments_are_named(tmp_path, kwargs, key):
             "device": "cpu", "points": False, "fps": 10.0, **kwargs}
     with pytest.raises(InputError, match=key):
         open_viewer(**args)
+
+
+@pytest.mark.parametrize("args, needle", [(["--port", "65535"], "127.0.0.1:65535 (--port): cannot listen"),
+                                          (["--host", "no-such-host.invalid"], "--host 'no-such-host.invalid': "
+                                                                               "cannot resolve the host")])
+def test_a_viewer_that_cannot_listen_fails_at_once_in_one_line(tmp_path, args, needle):
+    """A port in use at the top of the range, an unknown host: one line, exit status 2, within
+    seconds (the server's own thread would have failed and left the command waiting)."""
+    import socket
+    import subprocess
+    import sys
+
+    run = write_run(tmp_path / "run")
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 65535))
+        taken.listen()
+        result = subprocess.run([sys.executable, "-m", "d2gslam_warp.cli", "view", str(run), "--host", "127.0.0.1",
+                                 *args], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.strip().splitlines() if not line.startswith("Warp CUDA warning")]
+    assert len(lines) == 1 and lines[0].startswith(f"d2gslam: error: {needle}"), result.stderr

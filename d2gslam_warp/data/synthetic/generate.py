@@ -13,12 +13,12 @@ from d2gslam_warp.data.synthetic.scene import Scene, shade, synthetic_scene
 from d2gslam_warp.data.synthetic.writer import (
     DEPTH_SCALE,
     TumFolderWriter,
-    atomic_output,
     objects_document,
     quantise_depth,
 )
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.io.claim import fresh_output
 from d2gslam_warp.progress import track
 
 START_TIME = 1000.0
@@ -137,7 +137,7 @@ def generate_synthetic(out_dir: str | os.PathLike, width: int = 320, height: int
     noise_rng = np.random.default_rng([seed, 1])
     timestamps = frame_timestamps(frames)
     moving = np.array([m.moving for m in scene.movers], dtype=bool).reshape(len(scene.movers), frames)  # [M, N]
-    with atomic_output(out_dir) as tmp:
+    with fresh_output(out_dir, "generate synthetic") as tmp:
         writer = TumFolderWriter(tmp)
         for k in track(range(frames), frames, "rendering synthetic frames", progress):
             rgb, depth, surface = render_frame(scene, k, intrinsics, directions_c)

@@ -42,13 +42,13 @@ from d2gslam_warp.data.synthetic.scene import (
 from d2gslam_warp.data.synthetic.writer import (
     DEPTH_SCALE,
     TumFolderWriter,
-    atomic_output,
     objects_document,
     quantise_depth,
 )
 from d2gslam_warp.data.tum import open_tum_sequence
 from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.io.claim import fresh_output
 from d2gslam_warp.progress import track
 
 MAX_OBJECTS = 4
@@ -264,7 +264,7 @@ def generate_insert(src_dir: str | os.PathLike, out_dir: str | os.PathLike, seed
     if movers is None:
         raise InputError(f"{src}: cannot place {objects} movers clear of the camera path")
     directions_c = pixel_directions(intrinsics)
-    with atomic_output(out_dir) as tmp:
+    with fresh_output(out_dir, "generate insert") as tmp:
         writer = TumFolderWriter(tmp)
         for k in track(range(len(seq)), len(seq), "inserting movers", progress):
             frame = seq[k]

@@ -1,4 +1,5 @@
-"""Writing a generated sequence in the TUM layout, all at once or not at all.
+"""Writing a generated sequence in the TUM layout (into the folder that
+:func:`d2gslam_warp.io.claim.fresh_output` gives, so all at once or not at all).
 
 A folder holds ``rgb/<ts>.png`` (8-bit colour), ``depth/<ts>.png`` (16-bit, metres * 5000, 0 =
 invalid), ``masks/<ts>.png`` (8-bit, 255 = a moving object is the nearest surface), the lists
@@ -7,12 +8,6 @@ timestamps), ``intrinsics.json``, ``objects.json`` and ``generator.json``. ``<ts
 timestamp formatted ``%.6f``; the three images of a frame share it.
 """
 
-import json
-import os
-import shutil
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -20,48 +15,14 @@ import numpy as np
 
 from d2gslam_warp.data.synthetic.scene import Mover
 from d2gslam_warp.data.tum import intrinsics_json
-from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.image import write_image
+from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
 
 DEPTH_SCALE = 5000.0
 """Depth image units per metre."""
 LISTS = (("rgb", "color images"), ("depth", "depth maps"), ("masks", "motion masks"))
-
-
-@contextmanager
-def atomic_output(out_dir: str | os.PathLike) -> Iterator[Path]:
-    """A temporary sibling folder that becomes ``out_dir`` when the block ends without error.
-
-    Missing parent folders are created. On any error the temporary folder and the parents
-    created here are removed, and an existing empty ``out_dir`` is left as it was.
-
-    Args:
-        out_dir: the folder to produce; it must not exist or be empty.
-
-    Yields:
-        The temporary folder to write into.
-
-    Raises:
-        InputError: ``out_dir`` is a file or a non-empty folder.
-    """
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(f"{out}: output folder exists and is not empty")
-    created = [p for p in out.parents if not p.exists()]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    try:
-        yield tmp
-        if out.exists():
-            out.rmdir()
-        os.rename(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        for parent in created:
-            parent.rmdir()
-        raise
 
 
 def quantise_depth(depth: np.ndarray) -> np.ndarray:
@@ -135,7 +96,7 @@ class TumFolderWriter:
     """Writes frames into a folder, then the lists and metadata.
 
     Args:
-        root: an empty folder (normally the one given by :func:`atomic_output`).
+        root: an empty folder (normally the one given by :func:`d2gslam_warp.io.claim.fresh_output`).
     """
 
     def __init__(self, root: Path):
@@ -176,7 +137,7 @@ class TumFolderWriter:
         write_tum_trajectory(self.root / "groundtruth.txt", np.asarray(self.timestamps), T_wc,
                              header="ground truth trajectory (camera to world): timestamp tx ty tz qx qy qz qw")
         write_text_atomic(self.root / "intrinsics.json", intrinsics_json(intrinsics))
-        write_text_atomic(self.root / "generator.json", json.dumps(generator, indent=1) + "\n")
-        write_text_atomic(self.root / "objects.json", json.dumps(objects) + "\n")
+        write_text_atomic(self.root / "generator.json", json_text(generator, indent=1))
+        write_text_atomic(self.root / "objects.json", json_text(objects, indent=None))
         if objects.get("room"):
             write_text_atomic(self.root / "mesh.ply", boxes_mesh_ply(static_boxes(objects)))
