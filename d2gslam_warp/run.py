@@ -84,16 +84,21 @@ def keyframe_render_quality(view: PipelineView, sequence: Sequence, device: torc
 
 
 def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
-    """ATE and RPE against the sequence's ground truth, or an empty dict without one."""
-    gt = sequence.gt_poses()
-    if gt is None or len(sequence) < 3:
+    """ATE and RPE against the sequence's ground truth over the frames that have it (at least 3;
+    ``frames_without_ground_truth`` says how many do not), or an empty dict without any."""
+    has_gt = np.array([r.T_wc_gt is not None for r in sequence.records])
+    if has_gt.sum() < 3:
         return {}
-    if not np.isfinite(poses_wc).all():
+    if not np.isfinite(poses_wc[has_gt]).all():
         return {"tracking_lost": True, "protocol": "no ATE: some estimated poses are not finite"}
-    t = sequence.timestamps
-    result = ate(t, poses_wc, t, gt, max_dt=1e-6)
-    result.update(rpe(t, poses_wc, t, gt, max_dt=1e-6))
-    result["protocol"] = protocol_sentence("se3", 1e-6) + " (ground truth interpolated at the rgb timestamps)"
+    t = sequence.timestamps[has_gt]
+    gt = np.stack([r.T_wc_gt for r in sequence.records if r.T_wc_gt is not None])
+    result = ate(t, poses_wc[has_gt], t, gt, max_dt=1e-6)
+    result.update(rpe(t, poses_wc[has_gt], t, gt, max_dt=1e-6))
+    result["frames_without_ground_truth"] = int((~has_gt).sum())
+    result["protocol"] = (protocol_sentence("se3", 1e-6) + " (ground truth interpolated at the rgb timestamps"
+                          + (f"; {int((~has_gt).sum())} frames without ground truth left out)" if not has_gt.all()
+                             else ")"))
     return result
 
 

@@ -92,3 +92,27 @@ def test_separation_writes_the_masks_it_used(mover_synthetic, tmp_path):
     assert metrics["render_region"] == "ground-truth masks" and metrics["render_dynamic_frames"] > 0
     assert 10.0 < metrics["render_dynamic_psnr_db"] < 60.0 and 10.0 < metrics["render_psnr_db"] < 60.0
     assert 0.0 <= metrics["render_background_dynamic_alpha"] < 1.0
+
+
+def test_ground_truth_for_some_frames_gives_the_ate_over_those(static_synthetic, tmp_path):
+    """Ground truth ending after the fifth of eight frames: ATE and RPE over those five, the other
+    three counted, not the ATE dropped."""
+    import shutil
+
+    from d2gslam_warp.eval.trajectory import ate
+
+    data = tmp_path / "seq"
+    shutil.copytree(static_synthetic, data)
+    stamps = open_tum_sequence(data).timestamps[:8]
+    lines = (data / "groundtruth.txt").read_text().splitlines()
+    kept = [line for line in lines if line.startswith("#") or float(line.split()[0]) <= stamps[4] + 1e-9]
+    (data / "groundtruth.txt").write_text("\n".join(kept) + "\n")
+    config = load_config(None, ["tracking.iterations=5", "mapping.iterations=5", "run.progress=false",
+                                "data.max_frames=8"])
+    metrics = run(config, data, tmp_path / "out")
+    assert metrics["frames_matched"] == 5 and metrics["frames_without_ground_truth"] == 3
+    assert "3 frames without ground truth left out" in metrics["protocol"]
+    t, T = read_tum_trajectory(tmp_path / "out" / "trajectory.txt")
+    t_gt, T_gt = read_tum_trajectory(static_synthetic / "groundtruth.txt")
+    expected = ate(t[:5], T[:5], t_gt, T_gt, max_dt=1e-4)["ate_rmse_m"]
+    assert metrics["ate_rmse_m"] == pytest.approx(expected, abs=1e-6)
