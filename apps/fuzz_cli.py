@@ -2,8 +2,8 @@
 
 Every case must end either with exit status 2 and one line ``d2gslam: error: ...`` on stderr (no
 traceback), or with exit status 0; within ``--timeout`` seconds (a hang is a failure); and leave
-no non-finite number in anything it wrote (JSON read strictly, text files searched for nan/inf,
-map files read back with numpy). The cases are generated from a small valid sequence (64x48, 4
+no non-finite number in any file it wrote or changed (JSON read strictly, text files searched for
+nan/inf, map files read back with numpy). The cases are generated from a small valid sequence (64x48, 4
 frames, ``d2gslam generate``) and a valid run directory made from it, by breaking one thing at a
 time: image lists, intrinsics, ground truth, configs and ``--set`` values, numeric options of
 every subcommand, the files of a run directory read by ``render``, ``mesh`` and ``view``, output
@@ -64,10 +64,19 @@ def refuse_constant(name: str):
     raise ValueError(f"{name} in JSON")
 
 
-def non_finite_files(folder: Path) -> list[str]:
-    """The files under ``folder`` that hold a non-finite number."""
+def file_states(folder: Path) -> dict[Path, tuple[int, int]]:
+    """(size, modification time) of every file under ``folder``."""
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*") if p.is_file()}
+
+
+def non_finite_files(folder: Path, before: dict[Path, tuple[int, int]] | None = None) -> list[str]:
+    """The files under ``folder`` that hold a non-finite number, among those not in ``before``
+    (the case's own inputs) or changed since."""
     bad = []
-    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+    before = before or {}
+    for path, state in sorted(file_states(folder).items()):
+        if before.get(path) == state:
+            continue
         try:
             if path.suffix == ".json":
                 json.loads(path.read_text(encoding="utf-8"), parse_constant=refuse_constant)
@@ -95,6 +104,7 @@ def judge(case: Case, root: Path, timeout: float) -> dict:
     folder = root / f"{case.kind}-{case.name}"
     folder.mkdir()
     args = case.make(folder)
+    inputs = file_states(folder)
     result = d2gslam(args, folder, timeout)
     outcome = {"kind": case.kind, "name": case.name, "args": [str(a) for a in args]}
     if result is None:
@@ -109,7 +119,7 @@ def judge(case: Case, root: Path, timeout: float) -> dict:
         verdict, detail = "ran", ""
     else:
         verdict, detail = f"exit status {result.returncode}", (lines or [""])[-1]
-    bad = non_finite_files(folder)
+    bad = non_finite_files(folder, inputs)
     if bad and verdict in ("one-line error", "ran"):
         verdict, detail = "non-finite output", ", ".join(bad)
     return outcome | {"result": verdict, "detail": detail}
