@@ -567,7 +567,7 @@ def test_gaussians_before_their_birth_are_not_drawn(device):
     reference = draw(scene, render_reference)
     for key in ("color", "depth", "alpha"):
         assert torch.equal(getattr(out, key), getattr(without, key)), key
-        assert float((getattr(reference, key) - getattr(without, key)).abs().max()) < 1e-4, key
+        assert float((getattr(reference, key) - getattr(without, key)).detach().abs().max()) < 1e-4, key
     weighted_loss(out, loss_weights(camera, device, seed=7)).backward()
     for field in DYNAMIC_FIELDS:
         grad = getattr(scene["dynamic"], field).grad
