@@ -37,6 +37,8 @@ FAST = ["--set", "tracking.iterations=3", "--set", "mapping.iterations=3", "--se
         "--set", "run.progress=false"]
 """Few optimisation steps for the runs a case lets through."""
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "synthetic.yaml"
+VIEW_TIMEOUT = 45.0
+"""Seconds a ``view`` case is given to fail or to start serving."""
 NON_FINITE_TEXT = re.compile(r"(?<![a-z])(nan|inf|infinity)(?![a-z])", re.IGNORECASE)
 
 
@@ -50,13 +52,34 @@ class Case:
     make: Callable[[Path], list[str]]
 
 
+SERVING = "viewer of "
+"""What ``d2gslam view`` prints once it serves: a viewer that got there ran (it serves until stopped)."""
+
+
 def d2gslam(args: list[str], cwd: Path, timeout: float) -> subprocess.CompletedProcess | None:
-    """Run the command as a process; None when it ran past ``timeout``."""
+    """Run the command as a process; None when it ran past ``timeout`` (a viewer that started
+    serving by then counts as having run, exit status 0)."""
     try:
         return subprocess.run([sys.executable, "-m", "d2gslam_warp.cli", *map(str, args)], cwd=cwd,
                               capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired as exc:
+        stdout = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ""
+        stderr = exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr or ""
+        if args[0] == "view" and SERVING in stdout:
+            return subprocess.CompletedProcess(args, 0, stdout, stderr)
         return None
+
+
+def printed_non_finite(stdout: str) -> bool:
+    """Whether printed JSON holds NaN or Infinity."""
+    text = stdout.strip()
+    if not text.startswith("{"):
+        return False
+    try:
+        json.loads(text, parse_constant=refuse_constant)
+    except ValueError as exc:
+        return "in JSON" in str(exc)
+    return False
 
 
 def refuse_constant(name: str):
@@ -105,7 +128,7 @@ def judge(case: Case, root: Path, timeout: float) -> dict:
     folder.mkdir()
     args = case.make(folder)
     inputs = file_states(folder)
-    result = d2gslam(args, folder, timeout)
+    result = d2gslam(args, folder, min(timeout, VIEW_TIMEOUT) if args[0] == "view" else timeout)
     outcome = {"kind": case.kind, "name": case.name, "args": [str(a) for a in args]}
     if result is None:
         return outcome | {"result": "hang", "detail": f"still running after {timeout} s"}
@@ -119,7 +142,7 @@ def judge(case: Case, root: Path, timeout: float) -> dict:
         verdict, detail = "ran", ""
     else:
         verdict, detail = f"exit status {result.returncode}", (lines or [""])[-1]
-    bad = non_finite_files(folder, inputs)
+    bad = non_finite_files(folder, inputs) + (["stdout"] if printed_non_finite(result.stdout) else [])
     if bad and verdict in ("one-line error", "ran"):
         verdict, detail = "non-finite output", ", ".join(bad)
     return outcome | {"result": verdict, "detail": detail}
@@ -290,7 +313,7 @@ def config_cases(seq: Path) -> list[Case]:
         "nan_value": "mapping:\n  lr_means: .nan\n", "inf_value": "dynamic:\n  time_sigma: .inf\n",
         "huge_exponent": "mapping:\n  lr_means: 1e400\n", "unknown_key": "mapping:\n  iteratons: 3\n",
         "unknown_section": "maping:\n  iterations: 3\n", "wrong_type": "mapping:\n  iterations: many\n",
-        "float_for_int": "mapping:\n  iterations: 2.5\n", "negative_count": "tracking:\n  iterations: -5\n",
+        "float_for_int": "mapping:\n  densify_every: 2.5\n", "negative_count": "data:\n  stride: -1\n",
         "list_for_section": "mapping: [1, 2]\n", "top_level_list": "- 1\n- 2\n", "invalid_yaml": "data: [1,\n",
         "tabs": "data:\n\tstride: 2\n", "bool_for_number": "data:\n  scale: yes\n",
     }
@@ -381,6 +404,13 @@ def run_dir_cases(run: Path) -> list[Case]:
             arrays["time_origin"] = np.float64(np.nan)
         np.savez(path, **arrays)
 
+    def nan_first_pose(text: str) -> str:
+        lines = text.splitlines()
+        first = next(i for i, line in enumerate(lines) if line and not line.startswith("#"))
+        words = lines[first].split()
+        lines[first] = " ".join([words[0], "nan", *words[2:]])
+        return "\n".join(lines) + "\n"
+
     damage = {
         "static.ply:truncated": ("map/static.ply", truncate), "static.ply:empty": ("map/static.ply",
                                                                                  lambda p: p.write_bytes(b"")),
@@ -389,7 +419,7 @@ def run_dir_cases(run: Path) -> list[Case]:
         "dynamic.npz:truncated": ("map/dynamic.npz", truncate),
         "dynamic.npz:garbage": ("map/dynamic.npz", lambda p: p.write_bytes(b"PK\x03\x04 not really")),
         "dynamic.npz:nan": ("map/dynamic.npz", nan_npz),
-        "trajectory.txt:nan": ("trajectory.txt", lambda p: rewrite(p, lambda t: t.replace(t.split()[3], "nan", 1))),
+        "trajectory.txt:nan": ("trajectory.txt", lambda p: rewrite(p, nan_first_pose)),
         "trajectory.txt:not_utf8": ("trajectory.txt", lambda p: p.write_bytes(b"\xff\xfe" + p.read_bytes())),
         "trajectory.txt:empty": ("trajectory.txt", lambda p: p.write_text("")),
         "trajectory.txt:missing": ("trajectory.txt", Path.unlink),

@@ -74,6 +74,14 @@ def count_at_least(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def port_number(text: str) -> int:
+    """argparse type: a TCP port, 0 (any free one) to 65535."""
+    value = count_at_least(0)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"must be 0 to 65535, got {value}")
+    return value
+
+
 def parse_size(text: str) -> tuple[int, int]:
     """``"WxH"`` -> (W, H)."""
     w, sep, h = text.lower().partition("x")
@@ -241,7 +249,7 @@ def build_parser() -> Parser:
     run.add_argument("--scale", type=positive_number, help="shortcut for --set data.scale=...")
     run.add_argument("--viewer", action="store_true", help="show the map live in a web browser (viser)")
     run.add_argument("--viewer-host", default="127.0.0.1", help="--viewer: address to listen on")
-    run.add_argument("--viewer-port", type=int, default=8080, help="--viewer: port")
+    run.add_argument("--viewer-port", type=port_number, default=8080, help="--viewer: port (0: any free one)")
     run.add_argument("--resume", action="store_true",
                      help="continue an interrupted run from OUT/checkpoint (same --config and --set options)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -277,7 +285,7 @@ def build_parser() -> Parser:
     view.add_argument("run", help="run directory written by 'd2gslam run'")
     view.add_argument("--data", help="the run's input folder: frame images and the ground-truth trajectory")
     view.add_argument("--host", default="127.0.0.1", help="address to listen on (0.0.0.0 exposes the viewer)")
-    view.add_argument("--port", type=int, default=8080, help="port to listen on (0: any free one)")
+    view.add_argument("--port", type=port_number, default=8080, help="port to listen on (0: any free one)")
     view.add_argument("--points", action="store_true", help="draw Gaussians as points instead of splats")
     view.add_argument("--fps", type=positive_number, default=10.0, help="frames per second while playing")
     view.add_argument("--device", default="cpu", help="where the dynamic map is sliced")

@@ -18,6 +18,9 @@ from torch import Tensor
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.render.types import RenderOutput
 
+SSIM_WINDOW = 11
+"""Side of the SSIM window, pixels: every image the losses compare is at least this large."""
+
 
 def to_nchw(image: Tensor) -> Tensor:
     """``[B, C, H, W]`` view of a channel-last ``[H, W, C]`` or ``[B, H, W, C]`` image (B = 1 for a
@@ -67,7 +70,7 @@ def _blur_valid(images: Tensor, weights: Tensor) -> Tensor:
     return F.conv2d(F.conv2d(images, rows, groups=channels), cols, groups=channels)
 
 
-def ssim_map(a: Tensor, b: Tensor, window: int = 11, sigma: float = 1.5, data_range: float = 1.0) -> Tensor:
+def ssim_map(a: Tensor, b: Tensor, window: int = SSIM_WINDOW, sigma: float = 1.5, data_range: float = 1.0) -> Tensor:
     """Local SSIM (Wang et al. 2004) over the valid (unpadded) region, channel by channel.
 
     Local means, variances and the covariance come from a Gaussian window; the stabilisers are
@@ -104,7 +107,7 @@ def ssim_map(a: Tensor, b: Tensor, window: int = 11, sigma: float = 1.5, data_ra
     return luminance * structure
 
 
-def ssim(a: Tensor, b: Tensor, window: int = 11, sigma: float = 1.5, data_range: float = 1.0) -> Tensor:
+def ssim(a: Tensor, b: Tensor, window: int = SSIM_WINDOW, sigma: float = 1.5, data_range: float = 1.0) -> Tensor:
     """Mean SSIM of two images or two batches; arguments as in :func:`ssim_map`.
 
     Returns:

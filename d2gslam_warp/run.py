@@ -49,6 +49,7 @@ from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.io.mask_store import MaskStore
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_text_atomic, write_tum_trajectory
+from d2gslam_warp.losses import SSIM_WINDOW
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.pipeline import Pipeline
 from d2gslam_warp.pipeline_view import PipelineView
@@ -63,6 +64,16 @@ from d2gslam_warp.warp_interop import load_kernels
 BACKGROUND_MARGIN = 4
 """The background whose dynamic-map cover ``metrics.json`` reports starts this many pixels (at
 640x480; scaled with the image size, at least 1) outside the moving region."""
+
+
+def check_image_size(sequence: Sequence, data_dir: str | Path) -> None:
+    """Refuse images (after ``data.scale``) whose smaller side is below the SSIM window, which
+    every stage's loss needs."""
+    k = sequence.intrinsics
+    if min(k.width, k.height) < SSIM_WINDOW:
+        scaled = f" after data.scale={sequence.scale:g}" if sequence.scale != 1.0 else ""
+        raise InputError(f"{data_dir}: images of {k.width}x{k.height} pixels{scaled}; each side must be at least "
+                         f"{SSIM_WINDOW} pixels (the SSIM window)")
 
 
 def check_frames(sequence: Sequence, progress: bool) -> None:
@@ -208,6 +219,7 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     out = Path(out_dir)
     check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
+    check_image_size(sequence, data_dir)
     if resume and not out.is_dir():
         raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
     with claim_folder(out, "run", fresh=not resume, hint=" (--resume continues an interrupted run)"):

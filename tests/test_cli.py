@@ -184,6 +184,13 @@ def test_a_second_run_into_the_same_folder_is_refused_while_the_first_works(make
                                                       "metrics.json", "trajectory.txt"]
 
 
+def test_images_smaller_than_the_ssim_window_are_refused_before_the_run(make_tum_folder, tmp_path):
+    data, out = make_tum_folder(), tmp_path / "out"
+    result = run_cmd(data, out, "--scale", "0.2")
+    assert_one_line_error(result, str(data), "images of 13x10 pixels after data.scale=0.2", "at least 11 pixels")
+    assert not out.exists()
+
+
 def test_usage_error_is_one_line():
     assert_one_line_error(d2gslam("run", "--data", "x"), "--config")
     assert_one_line_error(d2gslam("generate", "synthetic", "--out", "/tmp/x", "--size", "big"), "--size")
