@@ -201,7 +201,7 @@ def demo_summary(metrics: dict, run_dir: Path) -> str:
     if "ate_rmse_m" in metrics:
         ate = f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over {metrics['frames_matched']} frames"
     else:
-        ate = metrics.get("protocol", "no ATE: it needs at least 3 frames")
+        ate = metrics.get("protocol", "no ATE: the sequence has no ground truth")
     return (f"{ate}, {metrics['tracking_failures']} tracking failures; keyframe renders: PSNR "
             f"{metrics['keyframe_psnr_db']:.1f} dB, depth L1 {100 * metrics['keyframe_depth_l1_m']:.2f} cm; "
             f"{metrics['gaussians']} Gaussians\nrun directory: {run_dir} (metrics.json holds every figure)")

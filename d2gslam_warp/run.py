@@ -95,11 +95,15 @@ def keyframe_render_quality(view: PipelineView, sequence: Sequence, device: torc
 
 
 def trajectory_metrics(sequence: Sequence, poses_wc: np.ndarray) -> dict:
-    """ATE and RPE against the sequence's ground truth over the frames that have it (at least 3;
-    ``frames_without_ground_truth`` says how many do not), or an empty dict without any."""
+    """ATE and RPE against the sequence's ground truth over the frames that have it
+    (``frames_without_ground_truth`` says how many do not; with fewer than 3 the protocol says
+    why there is no ATE), or an empty dict when no frame has any."""
     has_gt = np.array([r.T_wc_gt is not None for r in sequence.records])
-    if has_gt.sum() < 3:
+    if not has_gt.any():
         return {}
+    if has_gt.sum() < 3:
+        return {"frames_without_ground_truth": int((~has_gt).sum()),
+                "protocol": f"no ATE: {int(has_gt.sum())} frames have ground truth, at least 3 are needed"}
     if not np.isfinite(poses_wc[has_gt]).all():
         return {"tracking_lost": True, "protocol": "no ATE: some estimated poses are not finite"}
     t = sequence.timestamps[has_gt]

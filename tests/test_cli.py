@@ -300,7 +300,8 @@ def test_demo_prints_ate_and_psnr(tmp_path):
 def test_demo_too_short_for_ate(tmp_path):
     result = d2gslam("demo", "--out", tmp_path / "demo", "--frames", "2")
     assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith("no ATE: it needs at least 3 frames, 0 tracking failures; keyframe renders: PSNR")
+    assert result.stdout.startswith("no ATE: 2 frames have ground truth, at least 3 are needed, 0 tracking failures; "
+                                    "keyframe renders: PSNR")
 
 
 @pytest.mark.parametrize("extra, needle", [([], "run directory not found"), (["--port", "99999"], "--port"),

@@ -116,3 +116,18 @@ def test_ground_truth_for_some_frames_gives_the_ate_over_those(static_synthetic,
     t_gt, T_gt = read_tum_trajectory(static_synthetic / "groundtruth.txt")
     expected = ate(t[:5], T[:5], t_gt, T_gt, max_dt=1e-4)["ate_rmse_m"]
     assert metrics["ate_rmse_m"] == pytest.approx(expected, abs=1e-6)
+
+
+def test_ground_truth_for_two_frames_says_why_there_is_no_ate(static_synthetic, tmp_path):
+    import shutil
+
+    from d2gslam_warp.run import trajectory_metrics
+
+    data = tmp_path / "seq"
+    shutil.copytree(static_synthetic, data)
+    lines = [line for line in (data / "groundtruth.txt").read_text().splitlines() if not line.startswith("#")]
+    (data / "groundtruth.txt").write_text("\n".join(lines[:2]) + "\n")
+    sequence = open_tum_sequence(data, max_frames=6)
+    metrics = trajectory_metrics(sequence, np.tile(np.eye(4), (6, 1, 1)))
+    assert metrics == {"frames_without_ground_truth": 4,
+                       "protocol": "no ATE: 2 frames have ground truth, at least 3 are needed"}
