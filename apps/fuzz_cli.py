@@ -252,6 +252,16 @@ def image_cases(seq: Path) -> list[Case]:
     return cases
 
 
+def replaced_file_cases(seq: Path, kind: str, filename: str, contents: dict[str, str | bytes]) -> list[Case]:
+    """One case per entry of ``contents``: the sequence with ``filename`` holding that text (or
+    those bytes), then a run."""
+    def make(folder, content):
+        data = copy(seq, folder, "seq")
+        (data / filename).write_bytes(content.encode() if isinstance(content, str) else content)
+        return run_args(data, folder)
+    return [Case(kind, name, lambda folder, c=content: make(folder, c)) for name, content in contents.items()]
+
+
 def intrinsics_cases(seq: Path) -> list[Case]:
     good = json.loads((seq / "intrinsics.json").read_text())
     texts = {
@@ -264,19 +274,8 @@ def intrinsics_cases(seq: Path) -> list[Case]:
         "nan_distortion": json.dumps(good | {"distortion": [float("nan")] * 5}),
         "a_list": "[1, 2, 3]", "not_json": "fx = 5", "empty": "", "null": "null",
     }
-    cases = []
-    for name, text in texts.items():
-        def make(folder, text=text):
-            data = copy(seq, folder, "seq")
-            (data / "intrinsics.json").write_text(text)
-            return run_args(data, folder)
-        cases.append(Case("intrinsics", name, make))
-
-    def not_utf8(folder):
-        data = copy(seq, folder, "seq")
-        (data / "intrinsics.json").write_bytes(b'{"fx": 5, "name": "\xff"}')
-        return run_args(data, folder)
-    return cases + [Case("intrinsics", "not_utf8", not_utf8)]
+    texts["not_utf8"] = b'{"fx": 5, "name": "\xff"}'
+    return replaced_file_cases(seq, "intrinsics", "intrinsics.json", texts)
 
 
 def groundtruth_cases(seq: Path) -> list[Case]:
@@ -291,19 +290,8 @@ def groundtruth_cases(seq: Path) -> list[Case]:
         "duplicate_line": "\n".join(body + body[:1]) + "\n",
         "empty": "",
     }
-    cases = []
-    for name, text in texts.items():
-        def make(folder, text=text):
-            data = copy(seq, folder, "seq")
-            (data / "groundtruth.txt").write_text(text)
-            return run_args(data, folder)
-        cases.append(Case("groundtruth", name, make))
-
-    def not_utf8(folder):
-        data = copy(seq, folder, "seq")
-        (data / "groundtruth.txt").write_bytes(b"# \xff\n" + (data / "groundtruth.txt").read_bytes())
-        return run_args(data, folder)
-    return cases + [Case("groundtruth", "not_utf8", not_utf8)]
+    texts["not_utf8"] = b"# \xff\n" + (seq / "groundtruth.txt").read_bytes()
+    return replaced_file_cases(seq, "groundtruth", "groundtruth.txt", texts)
 
 
 def config_cases(seq: Path) -> list[Case]:
