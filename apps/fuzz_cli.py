@@ -345,8 +345,11 @@ def option_cases(seq: Path, run: Path) -> list[Case]:
                     + [("--frames", v) for v in ("0", "-1")] + [("--seed", "-1"), ("--depth-noise", "nan"),
                                                                ("--depth-noise", "-1"), ("--holes", "1"),
                                                                ("--holes", "-0.1"), ("--holes", "nan")],
-        "demo": [("--size", "bad"), ("--size", "1x1"), ("--frames", "0"), ("--seed", "-1")],
+        "demo": [("--size", "bad"), ("--size", "1x1"), ("--frames", "0"), ("--seed", "-1"), ("--frames", "1.5"),
+                 ("--set", "dynamic.iterations=-1"), ("--set", "dynamic.iterationz=3"), ("--set", "dynamic.iterations"),
+                 ("--set", "run.device=cuda:99"), ("--movers", "yes")],
     }
+    options["generate"] += [("--objects", "x"), ("--seed", "1.5"), ("--frames", "x"), ("--case", "nope")]
     base = {
         "run": lambda f: ["run", "--config", CONFIG, "--data", seq, "--out", out(f), *FAST],
         "eval": lambda f: ["eval", "--traj", traj, "--gt", seq / "groundtruth.txt"],
@@ -508,7 +511,15 @@ def degenerate_cases(seq: Path) -> list[Case]:
         (data / "groundtruth.txt").write_text("".join(f"{line.split()[0]} {pose}\n" for line in lines))
         return run_args(data, folder)
 
-    return [Case("degenerate", "all_black", edit_images("rgb", np.zeros_like)),
+    def rgb_without_depth(folder):
+        data = copy(seq, folder, "seq")
+        lines = (data / "depth.txt").read_text().splitlines()
+        last = max(i for i, line in enumerate(lines) if line and not line.startswith("#"))
+        (data / "depth.txt").write_text("\n".join(lines[:last]) + "\n")
+        return run_args(data, folder)
+
+    return [Case("degenerate", "rgb_without_depth", rgb_without_depth),
+            Case("degenerate", "all_black", edit_images("rgb", np.zeros_like)),
             Case("degenerate", "no_valid_depth", edit_images("depth", np.zeros_like)),
             Case("degenerate", "all_saturated", edit_images("rgb", lambda a: np.full_like(a, 255))),
             Case("degenerate", "stationary_camera", stationary)]

@@ -28,6 +28,7 @@ from d2gslam_warp.eval.peer_odometry import open3d_rgbd_odometry
 from d2gslam_warp.eval.trajectory import ate, protocol_sentence, rpe
 from d2gslam_warp.io.json_text import json_text
 from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic, write_tum_trajectory
+from d2gslam_warp.open3d_loader import import_open3d
 
 PROG = "peer_open3d_odometry"
 
@@ -107,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     if not folder.is_dir():
         raise InputError(f"{folder}: data folder not found")
     gt = read_groundtruth(folder)
-    import open3d as o3d
+    o3d = import_open3d()
 
     if args.traj_dir is not None:
         Path(args.traj_dir).mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,28 @@ from d2gslam_warp.io.json_text import json_text
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit status 2), prefixed by the program's name."""
+    """argparse with one-line usage errors (exit status 2), prefixed by the program's name.
+
+    Attributes:
+        options: every argument added, in order (read by the tests that feed each option hostile
+            values).
+        commands: the subcommands' parsers by name (empty until :meth:`add_subparsers`).
+    """
+
+    def __init__(self, *args, **kwargs):
+        self.options: list[argparse.Action] = []  # before argparse's own __init__ adds --help
+        self.commands: dict[str, Parser] = {}
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs) -> argparse.Action:
+        action = super().add_argument(*args, **kwargs)
+        self.options.append(action)
+        return action
+
+    def add_subparsers(self, **kwargs):
+        action = super().add_subparsers(**kwargs)
+        self.commands = action.choices
+        return action
 
     def error(self, message: str):
         self.exit(2, f"{self.prog.split()[0]}: error: {message} (see '{self.prog} --help')\n")
@@ -179,35 +200,19 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from d2gslam_warp.config import load_config
-    from d2gslam_warp.data.synthetic import generate_synthetic
-    from d2gslam_warp.io.claim import claim_folder
-    from d2gslam_warp.run import run
+    from d2gslam_warp.demo import DemoOptions, demo_summary, run_demo
 
-    out = Path(args.out)
     width, height = parse_size(args.size)
-    config = load_config(None, [f"run.device={args.device}"])
-    with claim_folder(out, "demo", fresh=True):
-        data_dir = generate_synthetic(out / "data", width=width, height=height, frames=args.frames,
-                                      seed=args.seed, progress=True, movers=args.movers)
-        metrics = run(config, data_dir, out / "run")
-    print(demo_summary(metrics, out / "run"))
-    print(f"look at it: d2gslam view {out / 'run'} --data {data_dir}")
+    out, metrics = run_demo(DemoOptions(out=None if args.out is None else Path(args.out), width=width, height=height,
+                                        frames=args.frames, movers=args.movers, seed=args.seed, device=args.device,
+                                        overrides=tuple(args.set)))
+    print(demo_summary(metrics, out))
     return 0
 
 
-def demo_summary(metrics: dict, run_dir: Path) -> str:
-    """The demo's result in two lines: trajectory error, render quality, where the files are."""
-    if "ate_rmse_m" in metrics:
-        ate = f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over {metrics['frames_matched']} frames"
-    else:
-        ate = metrics.get("protocol", "no ATE: the sequence has no ground truth")
-    return (f"{ate}, {metrics['tracking_failures']} tracking failures; keyframe renders: PSNR "
-            f"{metrics['keyframe_psnr_db']:.1f} dB, depth L1 {100 * metrics['keyframe_depth_l1_m']:.2f} cm; "
-            f"{metrics['gaussians']} Gaussians\nrun directory: {run_dir} (metrics.json holds every figure)")
-
-
 def build_parser() -> Parser:
+    from d2gslam_warp.demo import DEMO_FRAMES, DEMO_SETTINGS
+
     parser = Parser(prog="d2gslam", description="D2GSLAM: dense RGB-D SLAM for dynamic scenes.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
@@ -216,20 +221,20 @@ def build_parser() -> Parser:
     gen.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
     gen.add_argument("--src", help="insert: the TUM folder to insert moving objects into")
     gen.add_argument("--size", default="320x240", help="synthetic: image size WxH, 64x48 to 640x480")
-    gen.add_argument("--frames", type=int, default=None,
+    gen.add_argument("--frames", type=count_at_least(1), default=None,
                      help="number of frames (synthetic default 60; insert default: all of --src)")
-    gen.add_argument("--seed", type=int, default=0)
-    gen.add_argument("--objects", type=int, default=2, help="insert: number of moving objects, 1 to 4")
-    gen.add_argument("--depth-noise", type=float, default=0.0,
+    gen.add_argument("--seed", type=count_at_least(0), default=0)
+    gen.add_argument("--objects", type=count_at_least(1), default=2, help="insert: number of moving objects, 1 to 4")
+    gen.add_argument("--depth-noise", type=finite_number, default=0.0,
                      help="synthetic: depth noise std at 1 m, metres (grows with depth squared)")
-    gen.add_argument("--holes", type=float, default=0.0, help="synthetic: fraction of invalid depth pixels")
+    gen.add_argument("--holes", type=finite_number, default=0.0, help="synthetic: fraction of invalid depth pixels")
     gen.add_argument("--no-movers", action="store_true", help="synthetic: the same room and camera, no movers")
     gen.add_argument("--case", default="default",
                      help="synthetic: the scene: default, contact (movers touching the floor, a table, a wall), "
                           "occlusion (a static pillar), clutter (static boxes, no movers); insert: the movers: "
                           "default (floating), contact (boxes sliding on the real desk or floor), slow (the same, "
                           "3 mm per frame), border (entering from the image borders)")
-    gen.add_argument("--quiet", action="store_true", help="no progress lines")
+    gen.add_argument("--quiet", action="store_true", help="no progress bars")
     gen.set_defaults(func=cmd_generate)
 
     ev = sub.add_parser("eval", help="ATE/RPE of an estimated trajectory against ground truth (JSON)")
@@ -266,7 +271,7 @@ def build_parser() -> Parser:
                           "each frame's own time)")
     ren.add_argument("--data", help="the run's input folder: also write video.mp4, input beside render")
     ren.add_argument("--device", default="cpu")
-    ren.add_argument("--quiet", action="store_true", help="no progress lines")
+    ren.add_argument("--quiet", action="store_true", help="no progress bars")
     ren.set_defaults(func=cmd_render)
 
     mesh = sub.add_parser("mesh",
@@ -278,7 +283,7 @@ def build_parser() -> Parser:
     mesh.add_argument("--samples", type=count_at_least(1), default=200000,
                       help="points sampled on each mesh for the scores")
     mesh.add_argument("--device", default="cpu", help="where the static map is rendered")
-    mesh.add_argument("--quiet", action="store_true", help="no progress lines")
+    mesh.add_argument("--quiet", action="store_true", help="no progress bars")
     mesh.set_defaults(func=cmd_mesh)
 
     view = sub.add_parser("view", help="browse a run directory in a web browser (viser)")
@@ -291,14 +296,27 @@ def build_parser() -> Parser:
     view.add_argument("--device", default="cpu", help="where the dynamic map is sliced")
     view.set_defaults(func=cmd_view)
 
-    demo = sub.add_parser("demo", help="generate the default synthetic dynamic sequence and run on it")
-    demo.add_argument("--out", default="d2gslam_demo", help="folder for the data and the run")
-    demo.add_argument("--size", default="64x48")
-    demo.add_argument("--frames", type=count_at_least(1), default=60)
-    demo.add_argument("--movers", action="store_true",
-                      help="include the moving objects (separated, and modelled with 4D Gaussians)")
-    demo.add_argument("--seed", type=count_at_least(0), default=0)
-    demo.add_argument("--device", default="cpu")
+    demo = sub.add_parser("demo", help="generate a synthetic room with moving objects and run the system on it",
+                          description="Write a synthetic RGB-D sequence (a textured room, a moving camera, three "
+                                      "moving objects, exact depth, poses and motion masks) into OUT/data, run the "
+                                      "system on it into OUT/run, and print the trajectory error, the render "
+                                      "quality, the motion masks' agreement with the truth and the command that "
+                                      "shows the result in a browser.")
+    demo.add_argument("--out", help="folder for data/ and run/ (default: d2gslam_demo, or d2gslam_demo_2, ... "
+                                    "when that exists)")
+    demo.add_argument("--size", default="64x48", help="image size WxH, 64x48 to 640x480 (default: %(default)s)")
+    demo.add_argument("--frames", type=count_at_least(1), default=DEMO_FRAMES,
+                      help="number of frames (default: %(default)s)")
+    demo.add_argument("--movers", action=argparse.BooleanOptionalAction, default=True,
+                      help="the moving objects (separated from the room and mapped with 4D Gaussians); "
+                           "--no-movers: the room alone (default: with them)")
+    demo.add_argument("--seed", type=count_at_least(0), default=0,
+                      help="random seed of the sequence (default: %(default)s)")
+    demo.add_argument("--device", default="cpu",
+                      help="where the system runs: cpu, cuda:0, ... (default: %(default)s)")
+    demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a config key as in 'd2gslam run' (the demo's own setting: "
+                           f"{', '.join(DEMO_SETTINGS)}; --set dynamic.iterations=100 restores the default)")
     demo.set_defaults(func=cmd_demo)
     return parser
 

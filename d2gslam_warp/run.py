@@ -22,6 +22,7 @@ the masks settled so far (``io/mask_store.py``); the finished run moves the mask
 The pipeline itself is ``pipeline.py``; this module reads it only through its view.
 """
 
+import math
 import shutil
 import statistics
 import sys
@@ -53,13 +54,13 @@ from d2gslam_warp.losses import SSIM_WINDOW
 from d2gslam_warp.observation import Observation
 from d2gslam_warp.pipeline import Pipeline
 from d2gslam_warp.pipeline_view import PipelineView
-from d2gslam_warp.progress import track
+from d2gslam_warp.progress import Bar, single_step, track
 from d2gslam_warp.render import render
 from d2gslam_warp.report import FrameStats
 from d2gslam_warp.resolution import length_at_resolution
 from d2gslam_warp.run_summary import MaskTally, memory_timeline, timing_summary
 from d2gslam_warp.timing import peak_memory
-from d2gslam_warp.warp_interop import load_kernels
+from d2gslam_warp.warp_interop import kernel_modules, load_kernels
 
 BACKGROUND_MARGIN = 4
 """The background whose dynamic-map cover ``metrics.json`` reports starts this many pixels (at
@@ -82,7 +83,7 @@ def check_frames(sequence: Sequence, progress: bool) -> None:
         pass
 
 
-def keyframe_render_quality(view: PipelineView, sequence: Sequence, device: torch.device) -> dict:
+def keyframe_render_quality(view: PipelineView, sequence: Sequence, device: torch.device, progress: bool) -> dict:
     """Mean PSNR [dB] and depth L1 [m] of the final map rendered at every keyframe's pose (the
     images of retired keyframes are read again from the sequence)."""
     static = view.static_gaussians()
@@ -90,7 +91,10 @@ def keyframe_render_quality(view: PipelineView, sequence: Sequence, device: torc
     def observation(kf):
         return kf.obs or Observation.from_frame(sequence[kf.index], sequence.intrinsics, device)
 
-    psnrs, l1s = zip(*(render_quality(static, observation(kf), kf.T_cw) for kf in view.keyframes()))
+    keyframes = list(view.keyframes())
+    psnrs, l1s = zip(*(render_quality(static, observation(kf), kf.T_cw)
+                       for kf in track(keyframes, len(keyframes), "scoring keyframe renders", progress,
+                                       unit="keyframe")))
     return {"keyframe_psnr_db": statistics.fmean(psnrs), "keyframe_depth_l1_m": statistics.fmean(l1s)}
 
 
@@ -129,7 +133,7 @@ def reconstruction_quality(view: PipelineView, sequence: Sequence, poses_wc: np.
     k = sequence.intrinsics
     margin = max(1, length_at_resolution(BACKGROUND_MARGIN, k.width, k.height))
     scores, spreads, truth_regions = [], [], 0
-    for i, frame in enumerate(track(sequence, len(sequence), "rendering frames", enabled=progress)):
+    for i, frame in enumerate(track(sequence, len(sequence), "scoring frame renders", enabled=progress)):
         obs = Observation.from_frame(frame, sequence.intrinsics, device)
         T_cw = se3_inverse(torch.as_tensor(poses_wc[i], dtype=torch.float32, device=device))
         t = view.time_of(obs.timestamp)
@@ -196,18 +200,24 @@ def start_or_resume(config: Config, sequence: Sequence, out: Path, resume: bool,
 
 
 def prepare_kernels(device: torch.device, progress: bool) -> float:
-    """Load the Warp kernels before the first frame (compiling them the first time), saying so on
-    stderr with ``progress``; returns the milliseconds it took."""
-    def announce(modules: int) -> None:
-        sys.stderr.write(f"loading {modules} Warp kernel modules on {device} (compiled on first use, then cached)...")
-        sys.stderr.flush()
-
+    """Load the Warp kernels before the first frame (compiling them the first time), with a
+    progress bar on stderr with ``progress``; returns the milliseconds it took."""
     start = time.perf_counter()
-    load_kernels(device, announce if progress else None)
-    ms = (time.perf_counter() - start) * 1e3
     if progress:
-        sys.stderr.write(f" {ms / 1e3:.1f} s\n")
-    return ms
+        with Bar(len(kernel_modules()), f"loading Warp kernels on {device} (compiled once, then cached)",
+                 unit="module") as bar:
+            load_kernels(device, lambda name: bar.step())
+    else:
+        load_kernels(device)
+    return (time.perf_counter() - start) * 1e3
+
+
+def slam_status(view: PipelineView, stats: list[FrameStats]) -> str:
+    """The text after the SLAM loop's progress bar: map size and the last frame's tracking loss
+    (the first frame is not tracked)."""
+    loss = stats[-1].tracking_loss
+    return (f"{view.gaussians} Gaussians, {view.keyframe_count} keyframes, tracking loss "
+            + (f"{loss:.4f}" if math.isfinite(loss) else "-"))
 
 
 def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool = False, viewer=None) -> dict:
@@ -224,6 +234,10 @@ def run(config: Config, data_dir: str | Path, out_dir: str | Path, resume: bool 
     check_device(config.run.device, "run.device")
     sequence = open_sequence(data_dir, config.data, config.camera)
     check_image_size(sequence, data_dir)
+    if sequence.rgb_without_depth:
+        print(f"note: {data_dir}: {sequence.rgb_without_depth} rgb image(s) without a depth image within "
+              f"data.max_dt={config.data.max_dt:g} s, left out (metrics.json: rgb_without_depth)",
+              file=sys.stderr, flush=True)
     if resume and not out.is_dir():
         raise InputError(f"{out}: run directory not found (--resume continues an interrupted run)")
     with claim_folder(out, "run", fresh=not resume, hint=" (--resume continues an interrupted run)"):
@@ -242,8 +256,7 @@ def run_claimed(config: Config, sequence: Sequence, data_dir: str | Path, out: P
     device = torch.device(config.run.device)
     todo = range(state.next_frame, len(sequence))
     frames = track((sequence[i] for i in todo), len(todo), "slam", enabled=config.run.progress,
-                   status=lambda: f"{view.gaussians} Gaussians, {view.keyframe_count} keyframes, "
-                                  f"tracking loss {state.stats[-1].tracking_loss:.4f}")
+                   status=lambda: slam_status(view, state.stats))
     every = config.run.checkpoint_every
     kernel_ms = prepare_kernels(device, config.run.progress)
     loop_start = time.perf_counter()
@@ -262,14 +275,16 @@ def run_claimed(config: Config, sequence: Sequence, data_dir: str | Path, out: P
             viewer.offer(view, frame.rgb, masks.latest(), force=i + 1 == len(sequence))
     loop_s = time.perf_counter() - loop_start
     t_final = time.perf_counter()
-    final = pipeline.finish()
+    final = single_step(pipeline.finish, f"final bundle adjustment of {view.keyframe_count} keyframes",
+                        config.run.progress)
     final_ms = (time.perf_counter() - t_final) * 1e3
     poses_wc = view.poses_wc().cpu().numpy().astype(np.float64)
     stats = state.stats
     failures = [i for i, s in enumerate(stats) if s.tracking_failed]
     joint_steps = [s.joint_iterations for s in stats if s.joint_iterations is not None]
     state.tally.add(masks.finish())
-    metrics = {"frames": len(sequence), "keyframes": view.keyframe_count, "gaussians": view.gaussians,
+    metrics = {"frames": len(sequence), "rgb_without_depth": sequence.rgb_without_depth,
+               "keyframes": view.keyframe_count, "gaussians": view.gaussians,
                "dynamic_gaussians": stats[-1].dynamic_gaussians,
                "tracking_failures": len(failures), "first_tracking_failure": failures[0] if failures else None,
                "tracking_failure_frames": failures,
@@ -286,7 +301,7 @@ def run_claimed(config: Config, sequence: Sequence, data_dir: str | Path, out: P
     online = mean_mask_scores(state.online)
     metrics.update({f"{key}_online": value for key, value in online.items() if key != "mask_frames"})
     metrics.update(trajectory_metrics(sequence, poses_wc))
-    metrics.update(keyframe_render_quality(view, sequence, device))
+    metrics.update(keyframe_render_quality(view, sequence, device, config.run.progress))
     metrics.update(reconstruction_quality(view, sequence, poses_wc, masks, device, config.run.progress))
     metrics["dba"] = view.bundle_adjustment_summary(final, final_ms)
     metrics["timings"] = timing_summary(stats) | {"synchronised": config.run.timings, "kernel_load_ms": kernel_ms}

@@ -17,7 +17,8 @@ from d2gslam_warp.errors import InputError
 from d2gslam_warp.geometry.se3 import se3_inverse
 from d2gslam_warp.io.atomic import replaced_atomically
 from d2gslam_warp.io.json_text import json_text
-from d2gslam_warp.progress import track
+from d2gslam_warp.open3d_loader import import_open3d
+from d2gslam_warp.progress import single_step, track
 from d2gslam_warp.render import Camera, render
 from d2gslam_warp.replay import RunMaps
 
@@ -46,7 +47,7 @@ def fuse_static_map(maps: RunMaps, voxel: float, depth_max: float, device: str =
         voxel: TSDF voxel size, metres (the truncation is 4 voxels).
         depth_max: rendered depth beyond this is not fused, metres.
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     if not voxel > 0:
         raise InputError(f"--voxel: must be positive, got {voxel}")
@@ -71,7 +72,7 @@ def fuse_static_map(maps: RunMaps, voxel: float, depth_max: float, device: str =
 
 def write_mesh(path: str | os.PathLike, mesh) -> None:
     """Write an ``open3d.t.geometry.TriangleMesh`` as binary PLY, atomically (temporary file, rename)."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     with replaced_atomically(path) as tmp:
         if not o3d.t.io.write_triangle_mesh(str(tmp), mesh):
@@ -80,13 +81,23 @@ def write_mesh(path: str | os.PathLike, mesh) -> None:
 
 def read_mesh_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices [V, 3] float64 and triangles [T, 3] int64 of a mesh file (PLY, OBJ, ...)."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     mesh = o3d.io.read_triangle_mesh(str(path))
     vertices, triangles = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
     if len(triangles) == 0:
         raise InputError(f"{path}: no triangles (unreadable or empty mesh)")
     return vertices, triangles
+
+
+def nearest_point_scores(rec: tuple[np.ndarray, np.ndarray], gt: tuple[np.ndarray, np.ndarray], samples: int,
+                         progress: bool) -> dict:
+    """``eval.mesh.surface_metrics`` of ``samples`` points on each mesh ((vertices, triangles)),
+    under a progress bar."""
+    from d2gslam_warp.eval.mesh import sample_points, surface_metrics
+
+    return single_step(lambda: surface_metrics(sample_points(*rec, samples), sample_points(*gt, samples)),
+                       f"scoring the mesh: nearest points of {samples} samples both ways", progress)
 
 
 def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, voxel: float, depth_max: float,
@@ -102,13 +113,14 @@ def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, vox
     replaced together: the old ``mesh_metrics.json`` goes before the new ``mesh.ply`` is written,
     so a score never sits beside a mesh it was not computed from."""
     from d2gslam_warp.device import check_device
-    from d2gslam_warp.eval.mesh import depth_l1, sample_points, surface_metrics
+    from d2gslam_warp.eval.mesh import depth_l1
     from d2gslam_warp.eval.trajectory import match_trajectories
     from d2gslam_warp.io.claim import claim_folder
     from d2gslam_warp.io.trajectory import read_tum_trajectory, write_text_atomic
     from d2gslam_warp.replay import load_run
 
     check_device(device, "--device")
+    import_open3d()  # before any work: a missing library is a one-line error, not a failure at the end
     if samples < 1:
         raise InputError(f"--samples: must be >= 1, got {samples}")
     gt_mesh = None
@@ -134,8 +146,8 @@ def mesh_run(run_dir: str | os.PathLike, data_dir: str | os.PathLike | None, vox
             rec = (mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy().astype(np.int64))
             if len(rec[1]) == 0:
                 raise InputError(f"{out}: the static map gave an empty mesh (nothing rendered within --depth-max)")
-            scores = surface_metrics(sample_points(*rec, samples), sample_points(gt_vertices, gt_mesh[1], samples))
-            scores["depth_l1_m"] = depth_l1(rec, (gt_vertices, gt_mesh[1]), maps.poses_wc, maps.intrinsics)
+            scores = nearest_point_scores(rec, (gt_vertices, gt_mesh[1]), samples, progress)
+            scores["depth_l1_m"] = depth_l1(rec, (gt_vertices, gt_mesh[1]), maps.poses_wc, maps.intrinsics, progress)
             scores.update({"voxel_m": voxel, "samples": samples, "vertices": int(len(rec[0])),
                            "triangles": int(len(rec[1]))})
         (out / "mesh_metrics.json").unlink(missing_ok=True)

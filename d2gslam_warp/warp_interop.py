@@ -17,6 +17,7 @@ import os
 import pkgutil
 import sys
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import torch
 import warp as wp
@@ -92,20 +93,34 @@ def warp_capture(device: torch.device):
         wp.capture_end(stream=stream)
 
 
-def load_kernels(device: torch.device, before: Callable[[int], None] | None = None) -> list[str]:
+def kernel_modules() -> list["wp.Module"]:
+    """Import every module of ``d2gslam_warp.kernels`` and return the Warp modules among them (those
+    that define a kernel, function or struct), in import order."""
+    package = importlib.import_module("d2gslam_warp.kernels")
+    found = {}
+    for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
+        for value in vars(importlib.import_module(info.name)).values():
+            module = getattr(value, "module", None)
+            if isinstance(module, wp.Module) and module.name == info.name:
+                found[info.name] = module
+    return list(found.values())
+
+
+def load_kernels(device: torch.device, loaded: Callable[[str], None] | None = None) -> list[str]:
     """Compile (on first use; Warp caches the result in ``WARP_CACHE_PATH``) and load every Warp
     module of ``d2gslam_warp.kernels`` on ``device``, several at once, so that no frame waits for
-    it later. ``before`` is called with the number of modules once Warp is initialised, just
-    before the loading starts. Returns the modules' names."""
+    it later. ``loaded`` is called with each module's name as it finishes. Returns the modules'
+    names."""
     init_warp()
-    package = importlib.import_module("d2gslam_warp.kernels")
-    names = [m.name for m in pkgutil.walk_packages(package.__path__, package.__name__ + ".")]
-    for name in names:
-        importlib.import_module(name)
-    if before is not None:
-        before(len(names))
-    wp.load_module(package, device=wp.device_from_torch(device), recursive=True, max_workers=os.cpu_count() or 1)
-    return names
+    modules = kernel_modules()
+    target = wp.device_from_torch(device)
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        jobs = {pool.submit(wp.load_module, module, device=target, max_workers=0): module for module in modules}
+        for job in as_completed(jobs):
+            job.result()
+            if loaded is not None:
+                loaded(jobs[job].name)
+    return [module.name for module in modules]
 
 
 def pinhole_camera(intrinsics: Intrinsics) -> PinholeCamera:

@@ -35,6 +35,20 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(skip)
 
 
+@pytest.fixture
+def open3d():
+    """The open3d module, or a skip whose reason says why it cannot be imported: not installed, or
+    its native library missing a system library (libusb), which ``pytest.importorskip`` does not
+    catch (an OSError)."""
+    from d2gslam_warp.errors import InputError
+    from d2gslam_warp.open3d_loader import import_open3d
+
+    try:
+        return import_open3d()
+    except InputError as exc:
+        pytest.skip(str(exc))
+
+
 @pytest.fixture(scope="session")
 def static_synthetic(tmp_path_factory) -> Path:
     """A 64x48, 60-frame (2 s) synthetic sequence with the movers switched off (exact depth, known poses)."""

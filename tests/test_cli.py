@@ -74,9 +74,10 @@ def test_run_writes_resolved_config(make_tum_folder, tmp_path):
     assert metrics["frames"] == 3 and metrics["size"] == [64, 48] and metrics["frames_matched"] == 3
     written = (out / "config.yaml").read_text()
     assert "stride: 2" in written and "max_dt: 0.01" in written
-    loading = [line for line in result.stderr.splitlines()
-               if line.startswith("loading ") and "Warp kernel modules on cpu" in line]
-    assert len(loading) == 1 and loading[0].endswith(" s"), result.stderr
+    loading = [line for line in result.stderr.splitlines() if line.startswith("loading Warp kernels on cpu")]
+    assert len(loading) >= 2 and " 0/" in loading[0], result.stderr  # its start and its end, at least
+    count = loading[0].split(" 0/")[1].split()[0]
+    assert f" {count}/{count} [" in loading[-1], result.stderr
 
 
 def test_missing_folder(tmp_path):
@@ -285,23 +286,50 @@ def test_generate_insert_cli(tum_clip, tmp_path):
     assert_one_line_error(d2gslam("generate", "insert", "--out", tmp_path / "x"), "--src")
 
 
-def test_demo_prints_ate_and_psnr(tmp_path):
+def test_demo_prints_ate_psnr_and_the_moving_objects(tmp_path):
+    """The default demo has movers: dynamic Gaussians, motion masks scored against the truth."""
     out = tmp_path / "demo"
     result = d2gslam("demo", "--out", out, "--frames", "3")
     assert result.returncode == 0, result.stderr
-    first, second, third = result.stdout.strip().splitlines()
+    first, second, third, fourth, fifth = result.stdout.strip().splitlines()
     metrics = json.loads((out / "run" / "metrics.json").read_text())
-    assert first.startswith(f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over 3 frames")
-    assert f"PSNR {metrics['keyframe_psnr_db']:.1f} dB" in first
-    assert second == f"run directory: {out / 'run'} (metrics.json holds every figure)"
-    assert third == f"look at it: d2gslam view {out / 'run'} --data {out / 'data'}"
+    assert metrics["dynamic_gaussians"] > 0 and metrics["mask_frames"] > 0
+    assert first == (f"ATE {100 * metrics['ate_rmse_m']:.2f} cm over 3 frames, 0 tracking failures; "
+                     f"{metrics['gaussians']} static and {metrics['dynamic_gaussians']} dynamic Gaussians")
+    assert second == (f"renders of the maps at every frame: PSNR {metrics['render_psnr_db']:.1f} dB, SSIM "
+                      f"{metrics['render_ssim']:.3f}; in the moving regions: PSNR "
+                      f"{metrics['render_dynamic_psnr_db']:.1f} dB")
+    assert third.startswith(f"motion masks against the ground truth: IoU {metrics['mask_iou']:.2f} (precision ")
+    assert fourth == f"run directory: {out / 'run'} (metrics.json holds every figure)"
+    assert fifth == f"look at it: d2gslam view {out / 'run'} --data {out / 'data'}"
 
 
 def test_demo_too_short_for_ate(tmp_path):
-    result = d2gslam("demo", "--out", tmp_path / "demo", "--frames", "2")
+    result = d2gslam("demo", "--out", tmp_path / "demo", "--frames", "2", "--no-movers")
     assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith("no ATE: 2 frames have ground truth, at least 3 are needed, 0 tracking failures; "
-                                    "keyframe renders: PSNR")
+    assert result.stdout.startswith("no ATE: 2 frames have ground truth, at least 3 are needed, 0 tracking failures; ")
+    assert "moving" not in result.stdout and "0 dynamic Gaussians" in result.stdout
+
+
+def test_a_second_demo_goes_to_a_fresh_folder(tmp_path, monkeypatch):
+    """Without --out, a demo after an earlier one writes d2gslam_demo_2 (the first untouched)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d2gslam_demo").mkdir()
+    (tmp_path / "d2gslam_demo" / "earlier.txt").write_text("kept")
+    result = d2gslam("demo", "--frames", "2", "--no-movers")
+    assert result.returncode == 0, result.stderr
+    assert "run directory: d2gslam_demo_2/run" in result.stdout
+    assert (tmp_path / "d2gslam_demo_2" / "run" / "metrics.json").is_file()
+    assert sorted(p.name for p in (tmp_path / "d2gslam_demo").iterdir()) == ["earlier.txt"]
+
+
+def test_demo_into_a_folder_with_files_names_a_fresh_one(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "a.txt").write_text("kept")
+    (tmp_path / "mine_2").mkdir()
+    assert_one_line_error(d2gslam("demo", "--out", out, "--frames", "2"), str(out), f"d2gslam demo --out {out}_3")
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
 
 
 @pytest.mark.parametrize("extra, needle", [([], "run directory not found"), (["--port", "99999"], "--port"),

@@ -39,7 +39,8 @@ when the dynamic Gaussians' temporal bounds changed (birth times, a 0.15 s tempo
 run 1860 -> 2434 dynamic Gaussians, whole-image PSNR 22.18 -> 25.02 dB (SSIM 0.835 -> 0.901),
 moving 20.50 -> 21.78 dB; the TUM run's scores changed in the fourth digit; the static demo
 unchanged bit for bit; and once more when metrics.json gained ``map_non_finite_left_out`` and
-``frames_without_ground_truth``, every other value unchanged bit for bit.
+``frames_without_ground_truth``, and once more when it gained ``rgb_without_depth`` (5 on the
+TUM clip, 0 on the others), every other value unchanged bit for bit each time.
 Every run must give the same trajectory (within 1e-6 m and 1e-6 in each quaternion component),
 bit-identical masks, the same map sizes after every frame and the same metrics (timings and
 memory aside).

@@ -131,3 +131,18 @@ def test_ground_truth_for_two_frames_says_why_there_is_no_ate(static_synthetic, 
     metrics = trajectory_metrics(sequence, np.tile(np.eye(4), (6, 1, 1)))
     assert metrics == {"frames_without_ground_truth": 4,
                        "protocol": "no ATE: 2 frames have ground truth, at least 3 are needed"}
+
+
+def test_rgb_images_without_depth_are_counted_and_said(make_tum_folder, tmp_path, capsys):
+    """An rgb image whose depth image is missing from depth.txt is left out of the run, said on
+    stderr and counted in metrics.json."""
+    folder = make_tum_folder(frames=5)
+    lines = (folder / "depth.txt").read_text().splitlines()
+    (folder / "depth.txt").write_text("\n".join(lines[:3] + lines[4:]) + "\n")
+    config = load_config(None, ["tracking.iterations=3", "mapping.iterations=3", "run.progress=false"])
+    metrics = run(config, folder, tmp_path / "out")
+    assert metrics["frames"] == 4 and metrics["rgb_without_depth"] == 1
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["rgb_without_depth"] == 1
+    assert (f"note: {folder}: 1 rgb image(s) without a depth image within data.max_dt=0.02 s, left out"
+            in capsys.readouterr().err)
+    assert len(read_tum_trajectory(tmp_path / "out" / "trajectory.txt")[0]) == 4

@@ -12,6 +12,8 @@ from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.ply import write_gaussians_ply
 from d2gslam_warp.io.trajectory import write_tum_trajectory
 
+pytestmark = pytest.mark.usefixtures("open3d")
+
 INTR = Intrinsics(fx=40.0, fy=40.0, cx=31.5, cy=23.5, width=64, height=48)
 PLANE_Z = 2.0
 STAMPS = 1000.0 + 0.1 * np.arange(3)
@@ -53,7 +55,7 @@ def ground_truth_folder(root, T_gt_run: np.ndarray):
     return root
 
 
-def test_the_fused_plane_lies_on_the_plane_and_scores_well(plane_run, tmp_path):
+def test_the_fused_plane_lies_on_the_plane_and_scores_well(plane_run, tmp_path, open3d):
     T = np.eye(4)
     c, s = np.cos(0.4), np.sin(0.4)
     T[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
@@ -61,9 +63,7 @@ def test_the_fused_plane_lies_on_the_plane_and_scores_well(plane_run, tmp_path):
     result = d2gslam("mesh", "--run", plane_run, "--data", ground_truth_folder(tmp_path / "gt", T), "--voxel", "0.02",
                      "--samples", "50000", "--quiet")
     assert result.returncode == 0, result.stderr
-    import open3d as o3d
-
-    mesh = o3d.io.read_triangle_mesh(str(plane_run / "mesh.ply"))
+    mesh = open3d.io.read_triangle_mesh(str(plane_run / "mesh.ply"))
     z = np.asarray(mesh.vertices)[:, 2]
     assert len(z) > 1000 and np.median(np.abs(z - PLANE_Z)) < 0.5 * 0.02
     scores = json.loads((plane_run / "mesh_metrics.json").read_text())

@@ -1,6 +1,7 @@
 """The kernel-launch boundary: arguments by name, declared dtypes, and adjoint launches that make
 their own scratch."""
 
+import re
 import sys
 from pathlib import Path
 
@@ -100,10 +101,14 @@ def test_a_torch_stream_has_one_warp_stream():
 
 
 def test_load_kernels_names_every_kernel_file():
-    """Every Python file under kernels/ is a module that ``load_kernels`` imported and loaded."""
+    """Every Python file under kernels/ is imported, and those that define Warp code (a kernel,
+    function or struct decorator in their text) are the modules ``load_kernels`` loaded."""
     root = Path(__file__).resolve().parents[1] / "kernels"
-    files = {".".join(("d2gslam_warp.kernels", *p.relative_to(root).with_suffix("").parts))
+    files = {".".join(("d2gslam_warp.kernels", *p.relative_to(root).with_suffix("").parts)): p
              for p in root.rglob("*.py") if p.name != "__init__.py"}
-    names = load_kernels(torch.device("cpu"))
-    assert files <= set(names)
-    assert all(name in sys.modules for name in names)
+    warp_code = {name for name, path in files.items()
+                 if re.search(r"^@wp\.(kernel|func|struct)", path.read_text(), re.MULTILINE)}
+    loaded = []
+    names = load_kernels(torch.device("cpu"), loaded.append)
+    assert set(names) == warp_code and sorted(loaded) == sorted(names)
+    assert all(name in sys.modules for name in files)

@@ -64,6 +64,8 @@ class Sequence:
         stride: keep every ``stride``-th record.
         max_frames: keep at most this many frames after striding (None: all).
         scale: resize factor in (0, 1] applied to rgb, depth, masks and intrinsics alike.
+        rgb_without_depth: rgb images of the folder left out before ``records`` because no depth
+            image was close enough in time (reported, not an error).
 
     Resizing uses area averaging for colour and nearest-neighbour sampling for depth and masks,
     so no depth value mixes two surfaces.
@@ -71,7 +73,7 @@ class Sequence:
 
     def __init__(self, name: str, intrinsics: Intrinsics, records: list[FrameRecord],
                  depth_scale: float = 5000.0, stride: int = 1, max_frames: int | None = None,
-                 scale: float = 1.0):
+                 scale: float = 1.0, rgb_without_depth: int = 0):
         if stride < 1:
             raise InputError(f"stride must be >= 1, got {stride}")
         if max_frames is not None and max_frames < 1:
@@ -84,6 +86,7 @@ class Sequence:
         self.source_intrinsics = intrinsics
         self.depth_scale = float(depth_scale)
         self.scale = float(scale)
+        self.rgb_without_depth = rgb_without_depth
         kept = records[::stride]
         if max_frames is not None:
             kept = kept[:max_frames]

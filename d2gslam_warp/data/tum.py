@@ -130,7 +130,8 @@ def open_tum_sequence(path: str | Path, intrinsics: Intrinsics | None = None, ma
     """Open a TUM-layout folder as a lazily loaded sequence.
 
     Colour and depth images are associated one-to-one by nearest timestamp within ``max_dt``
-    (frames keep the rgb timestamp). Ground truth, when present, is interpolated at each rgb
+    (frames keep the rgb timestamp); rgb images left without a depth image are counted
+    (``Sequence.rgb_without_depth``). Ground truth, when present, is interpolated at each rgb
     timestamp (linear in translation, slerp in rotation) from the two samples around it, if those
     are at most ``gt_max_gap`` seconds apart; other frames get no ground truth. Motion masks are
     matched to rgb timestamps within ``max_dt``.
@@ -157,6 +158,7 @@ def open_tum_sequence(path: str | Path, intrinsics: Intrinsics | None = None, ma
     ia, ib = associate_timestamps(rgb_t, depth_t, max_dt)
     if len(ia) == 0:
         raise InputError(f"{folder / 'depth.txt'}: no depth timestamp within {max_dt} s of any rgb timestamp")
+    unpaired = len(rgb_t) - len(ia)
     rgb_t = rgb_t[ia]
     rgb_files = [rgb_files[i] for i in ia]
     depth_files = [depth_files[j] for j in ib]
@@ -189,4 +191,4 @@ def open_tum_sequence(path: str | Path, intrinsics: Intrinsics | None = None, ma
     records = [FrameRecord(float(t), rf, df, mf, g)
                for t, rf, df, mf, g in zip(rgb_t, rgb_files, depth_files, masks, gt)]
     return Sequence(folder.resolve().name, camera, records, depth_scale=depth_scale, stride=stride,
-                    max_frames=max_frames, scale=scale)
+                    max_frames=max_frames, scale=scale, rgb_without_depth=unpaired)

@@ -15,6 +15,8 @@ the distance from a point to the nearest sample of the other surface:
 import numpy as np
 
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.open3d_loader import import_open3d
+from d2gslam_warp.progress import track
 
 
 def sample_points(vertices: np.ndarray, triangles: np.ndarray, samples: int, seed: int = 0) -> np.ndarray:
@@ -31,9 +33,11 @@ def sample_points(vertices: np.ndarray, triangles: np.ndarray, samples: int, see
 
 def nearest_distances(points: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """[N] distance from each point [N, 3] to the nearest of ``reference`` [M, 3], metres (Open3D KD-tree)."""
-    import open3d as o3d
+    o3d = import_open3d()
 
-    cloud = lambda p: o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(p, np.float64)))
+    def cloud(p):
+        return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(p, np.float64)))
+
     return np.asarray(cloud(points).compute_point_cloud_distance(cloud(reference)))
 
 
@@ -51,7 +55,7 @@ def surface_metrics(rec: np.ndarray, gt: np.ndarray, f_threshold: float = 0.01, 
 def raycast_depth(vertices: np.ndarray, triangles: np.ndarray, T_wc: np.ndarray, intr: Intrinsics) -> np.ndarray:
     """[H, W] float64 depth (along the camera axis, metres; inf where nothing is hit) of a mesh seen
     from the camera-to-world pose ``T_wc`` [4, 4] (pixel centres at integers)."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
@@ -64,11 +68,12 @@ def raycast_depth(vertices: np.ndarray, triangles: np.ndarray, T_wc: np.ndarray,
 
 
 def depth_l1(rec: tuple[np.ndarray, np.ndarray], gt: tuple[np.ndarray, np.ndarray], poses_wc: np.ndarray,
-             intr: Intrinsics) -> float:
+             intr: Intrinsics, progress: bool = False) -> float:
     """Mean |depth difference| of two meshes ((vertices, triangles) each) ray-cast at ``poses_wc``
-    [N, 4, 4], over the pixels both hit; NaN when there are none."""
+    [N, 4, 4], over the pixels both hit; NaN when there are none. ``progress``: a progress bar
+    over the poses on stderr."""
     diffs = []
-    for T_wc in poses_wc:
+    for T_wc in track(poses_wc, len(poses_wc), "ray-casting both meshes", progress):
         a, b = raycast_depth(*rec, T_wc, intr), raycast_depth(*gt, T_wc, intr)
         both = np.isfinite(a) & np.isfinite(b)
         diffs.append(np.abs(a[both] - b[both]))

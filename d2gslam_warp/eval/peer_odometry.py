@@ -18,6 +18,7 @@ import numpy as np
 
 from d2gslam_warp.data.frame import Frame, Sequence
 from d2gslam_warp.geometry.camera import Intrinsics
+from d2gslam_warp.open3d_loader import import_open3d
 
 COARSEST_ROWS = 120
 """Pyramid levels are chosen so the coarsest has about this many rows (Open3D's default pyramid
@@ -66,7 +67,7 @@ def pyramid_iterations(height: int) -> list[int]:
 
 def open3d_intrinsic(intrinsics: Intrinsics):
     """``open3d.camera.PinholeCameraIntrinsic`` of a pinhole camera (distortion ignored)."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     return o3d.camera.PinholeCameraIntrinsic(intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy,
                                              intrinsics.cx, intrinsics.cy)
@@ -79,7 +80,7 @@ def open3d_rgbd(frame: Frame, depth_max: float):
         frame: ``rgb`` [H, W, 3] uint8 and ``depth`` [H, W] float32 metres (0 invalid).
         depth_max: depths beyond this many metres become invalid (0).
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     color = o3d.geometry.Image(np.ascontiguousarray(frame.rgb, dtype=np.uint8))
     depth = o3d.geometry.Image(np.ascontiguousarray(frame.depth, dtype=np.float32))
@@ -99,7 +100,7 @@ def odometry_option(iterations: list[int], depth_max: float, depth_diff_max: flo
 
     ``depth_min`` is 0: invalid pixels already have depth 0, so no further near cut is applied.
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     return o3d.pipelines.odometry.OdometryOption(
         iteration_number_per_pyramid_level=o3d.utility.IntVector(iterations),
@@ -128,7 +129,7 @@ def register_pair(source, target, camera, option, min_correspondences: int) -> n
     Open3D's success flag only says the normal equations were solvable: a pair with no
     correspondence at all "succeeds" with identity. Such results are failures here too.
     """
-    from open3d.pipelines import odometry
+    odometry = import_open3d().pipelines.odometry
 
     success, trans, information = odometry.compute_rgbd_odometry(
         source, target, camera, np.eye(4), odometry.RGBDOdometryJacobianFromHybridTerm(), option)
@@ -155,7 +156,7 @@ def open3d_rgbd_odometry(sequence: Sequence, depth_max: float = 3.0, depth_diff_
     Returns:
         :class:`OdometryResult` with [N, 4, 4] float64 ``T_wc`` (first pose identity).
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     intrinsics = sequence.intrinsics
     iterations = pyramid_iterations(intrinsics.height)

@@ -98,8 +98,18 @@ def test_intrinsics_inferred_or_error(make_tum_folder):
 def test_rgb_depth_tolerance(make_tum_folder):
     folder = make_tum_folder()
     assert len(open_tum_sequence(folder, max_dt=0.01)) == 4
+    assert open_tum_sequence(folder, max_dt=0.01).rgb_without_depth == 0
     with pytest.raises(InputError, match="no depth timestamp"):
         open_tum_sequence(folder, max_dt=0.001)
+
+
+def test_rgb_images_without_depth_are_counted(make_tum_folder):
+    folder = make_tum_folder(frames=5)
+    lines = (folder / "depth.txt").read_text().splitlines()
+    (folder / "depth.txt").write_text("\n".join(lines[:2] + lines[3:]) + "\n")  # frame 1 loses its depth
+    seq = open_tum_sequence(folder, max_dt=0.01)
+    assert len(seq) == 4 and seq.rgb_without_depth == 1
+    assert [round(t, 6) for t in seq.timestamps] == [round(1.0 + k / 30.0, 6) for k in (0, 2, 3, 4)]
 
 
 def test_hand_made_folder_values(make_tum_folder):

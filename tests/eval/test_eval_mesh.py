@@ -10,7 +10,10 @@ from d2gslam_warp.geometry.camera import Intrinsics
 from d2gslam_warp.io.trajectory import read_tum_trajectory
 from d2gslam_warp.tsdf import read_mesh_arrays
 
-SQUARE = (np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]]), np.array([[0, 1, 2], [0, 2, 3]]))
+pytestmark = pytest.mark.usefixtures("open3d")
+
+SQUARE = (np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]]),
+          np.array([[0, 1, 2], [0, 2, 3]]))
 
 
 def shifted(mesh, dz):

@@ -19,12 +19,6 @@ REPO = Path(__file__).resolve().parents[2]
 APP = REPO / "apps" / "peer_open3d_odometry.py"
 
 
-@pytest.fixture
-def open3d():
-    """The open3d module, or a skip when it is not installed."""
-    return pytest.importorskip("open3d", reason="open3d is not installed (optional peer-baseline dependency)")
-
-
 class FrameList(list):
     """A list of frames with the ``.intrinsics`` that ``open3d_rgbd_odometry`` reads."""
 

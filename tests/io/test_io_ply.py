@@ -52,8 +52,8 @@ def test_header_and_body_layout(tmp_path):
     np.testing.assert_array_equal(body[:, 13:], g["quats"])
 
 
-def test_open3d_reads_positions(tmp_path):
-    o3d = pytest.importorskip("open3d", reason="open3d is needed to check viewer compatibility")
+def test_open3d_reads_positions(tmp_path, open3d):
+    o3d = open3d
     g = _gaussians(123)
     path = tmp_path / "cloud.ply"
     write_gaussians_ply(path, **g)
