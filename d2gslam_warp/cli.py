@@ -199,6 +199,42 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_download(args: argparse.Namespace) -> int:
+    from d2gslam_warp.bench.catalog import find
+    from d2gslam_warp.bench.download import download, run_command
+
+    entries = [find(args.dataset, name) for name in args.sequences]  # every name checked before any download
+    for entry in entries:
+        folder = download(entry, args.root, base_url=args.base_url, progress=not args.quiet)
+        print(f"{entry.short}: {folder}\n  run it: {run_command(entry, folder)}")
+    return 0
+
+
+def cmd_suite(args: argparse.Namespace) -> int:
+    from d2gslam_warp.bench.download import require
+    from d2gslam_warp.bench.suite import load_suite, run_suite
+    from d2gslam_warp.bench.tables import write_results
+    from d2gslam_warp.config import load_config
+    from d2gslam_warp.device import check_device
+
+    require("ray")
+    check_device(args.device, "--device")
+    load_config(None, args.set)  # a bad --set is one line before anything runs
+    suite = load_suite(args.suite, Path(args.root))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: is a file, not a folder")
+    outcomes = run_suite(suite, out, args.device, args.ray, args.set, fetch=args.download, progress=not args.quiet,
+                         num_cpus=args.num_cpus)
+    rows = write_results(suite, outcomes, out)
+    failed = [r for r in rows if r["status"] == "failed"]
+    for r in failed:
+        print(f"{r['sequence']}: failed: {r['error']}", file=sys.stderr)
+    print(f"{len(rows) - len(failed)} of {len(rows)} sequences done ({sum(r['status'] == 'skipped' for r in rows)} "
+          f"finished before); tables: {out / 'results.md'}, {out / 'results.csv'}, {out / 'results.json'}")
+    return 0 if not failed else 1
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from d2gslam_warp.demo import DemoOptions, demo_summary, run_demo
 
@@ -318,6 +354,29 @@ def build_parser() -> Parser:
                       help="override a config key as in 'd2gslam run' (the demo's own setting: "
                            f"{', '.join(DEMO_SETTINGS)}; --set dynamic.iterations=100 restores the default)")
     demo.set_defaults(func=cmd_demo)
+    down = sub.add_parser("download", help="fetch TUM RGB-D or Bonn RGB-D Dynamic sequences by name and unpack them")
+    down.add_argument("dataset", choices=["tum", "bonn"])
+    down.add_argument("sequences", nargs="+", metavar="SEQUENCE",
+                      help="the dataset's name (rgbd_dataset_freiburg3_walking_xyz, rgbd_bonn_balloon) or a short "
+                           "one (fr3/walking_xyz, walking_xyz, balloon)")
+    down.add_argument("--root", default="datasets", help="folder for the archives and sequences (default: %(default)s)")
+    down.add_argument("--base-url", help="fetch from this server instead of the dataset's (a mirror)")
+    down.add_argument("--quiet", action="store_true", help="no progress bars")
+    down.set_defaults(func=cmd_download)
+
+    suite = sub.add_parser("suite", help="run a benchmark suite (each sequence a Ray task) and tabulate it")
+    suite.add_argument("suite", help="tum-dynamic, bonn, tum-static, or a YAML suite file")
+    suite.add_argument("--out", required=True, help="folder for the run directories and results.{json,csv,md}")
+    suite.add_argument("--root", default="datasets", help="where named sequences are (default: %(default)s)")
+    suite.add_argument("--download", action="store_true", help="download the named sequences that are missing first")
+    suite.add_argument("--device", default="cpu", help="cpu, or cuda:0 (each run then asks Ray for one GPU)")
+    suite.add_argument("--ray", metavar="ADDRESS", help="join this Ray cluster (default: Ray embedded on this machine)")
+    suite.add_argument("--num-cpus", type=count_at_least(1),
+                       help="embedded Ray: CPUs it may use (default: all; a CPU run takes one)")
+    suite.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a config key in every run (repeatable)")
+    suite.add_argument("--quiet", action="store_true", help="no progress bars")
+    suite.set_defaults(func=cmd_suite)
     return parser
 
 

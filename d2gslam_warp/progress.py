@@ -30,16 +30,17 @@ class Bar:
         total: number of steps expected.
         desc: short label, e.g. ``"rendering frames"``.
         unit: what one step is, e.g. ``"frame"`` (the rate reads ``frame/s``).
+        enabled: False counts without printing anything.
     """
 
-    def __init__(self, total: int, desc: str, unit: str = "frame"):
-        self._total, self._desc, self._unit = total, desc, unit
+    def __init__(self, total: int, desc: str, unit: str = "frame", enabled: bool = True):
+        self._total, self._desc, self._unit, self._enabled = total, desc, unit, enabled
         self._done, self._postfix = 0, ""
         self._start = self._last_line = time.perf_counter()
         self._tty = sys.stderr.isatty()
         self._bar = (tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=True)
-                     if self._tty else None)
-        if self._bar is None:
+                     if self._tty and enabled else None)
+        if self._bar is None and enabled:
             self._write(0.0)
 
     def step(self, postfix: str | None = None, count: int = 1) -> None:
@@ -47,6 +48,8 @@ class Bar:
         self._done += count
         if postfix is not None:
             self._postfix = postfix
+        if not self._enabled:
+            return
         if self._bar is not None:
             self._bar.set_postfix_str(self._postfix, refresh=False)
             self._bar.update(count)

@@ -98,7 +98,8 @@ def numeric_options() -> list[tuple[str, str, list[str]]]:
 
 REQUIRED = {"run": ["--config", "c", "--data", "d", "--out", "o"], "eval": ["--traj", "t", "--gt", "g"],
             "render": ["--run", "r", "--out", "o"], "mesh": ["--run", "r"], "view": ["r"],
-            "generate": ["synthetic", "--out", "o", "--size", "64x48"], "demo": ["--out", "o"]}
+            "generate": ["synthetic", "--out", "o", "--size", "64x48"], "demo": ["--out", "o"],
+            "suite": ["s", "--out", "o"]}
 """Arguments each subcommand needs besides the one under test (names of files that do not exist)."""
 
 OPTION_CASES = [(c, o, v) for c, o, values in numeric_options() for v in values]
@@ -111,6 +112,7 @@ def test_every_numeric_option_is_covered():
                ("mesh", "--depth-max"), ("mesh", "--samples"), ("mesh", "--voxel"), ("render", "--frame"),
                ("render", "--time"), ("run", "--max-frames"), ("run", "--scale"), ("run", "--stride"),
                ("run", "--viewer-port"), ("view", "--fps"), ("view", "--port")}
+    numeric.add(("suite", "--num-cpus"))
     assert {(c, o) for c, o, _ in OPTION_CASES} == numeric
 
 

@@ -27,7 +27,8 @@ from d2gslam_warp.io.trajectory import read_tum_trajectory
 TUM_CAMERAS: dict[str, Intrinsics] = {
     "freiburg1": Intrinsics(517.3, 516.5, 318.6, 255.3, 640, 480,
                             distortion=(0.2624, -0.9531, -0.0054, 0.0026, 1.1633)),
-    "freiburg2": Intrinsics(520.9, 521.0, 325.1, 249.7, 640, 480),
+    "freiburg2": Intrinsics(520.9, 521.0, 325.1, 249.7, 640, 480,
+                            distortion=(0.2312, -0.7849, -0.0033, -0.0001, 0.9172)),
     "freiburg3": Intrinsics(535.4, 539.2, 320.1, 247.6, 640, 480),
 }
 """TUM's published colour-camera calibrations (640x480), keyed by the name in the folder."""
