@@ -18,6 +18,7 @@ with its one-line error and the others go on.
 """
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -139,6 +140,17 @@ class Outcome:
     seconds: float = 0.0
 
 
+def end_with_parent() -> None:
+    """In the child, before it runs: on Linux, ask for SIGTERM when the Ray worker that started it
+    ends (a suite stopped with Ctrl-C must not leave runs going that still hold their folders);
+    elsewhere nothing."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def run_job(job: Job, out: Path, device: str, overrides: list[str]) -> Outcome:
     """Run one sequence with ``d2gslam run`` in a process of its own (inside a Ray task)."""
     run_dir = out / job.name
@@ -148,7 +160,7 @@ def run_job(job: Job, out: Path, device: str, overrides: list[str]) -> Outcome:
     if (run_dir / "checkpoint").is_dir():
         command.append("--resume")
     start = time.perf_counter()
-    done = subprocess.run(command, capture_output=True, text=True)
+    done = subprocess.run(command, capture_output=True, text=True, preexec_fn=end_with_parent)
     seconds = time.perf_counter() - start
     (out / "logs").mkdir(exist_ok=True)
     (out / "logs" / f"{job.name}.stderr.txt").write_text(done.stderr)
@@ -213,10 +225,9 @@ def run_suite(suite: Suite, out: Path, device: str, address: str | None, overrid
     try:
         resources = {"num_gpus": 1} if device.startswith("cuda") else {"num_cpus": 1}
         task = ray.remote(**resources)(run_job)
-        every = list(overrides)
+        run_device = "cuda:0" if device.startswith("cuda") else device  # Ray picks the GPU
         pending = {task.remote(replace(job, data=job.data.resolve(), config=job.config.resolve()), out.resolve(),
-                               "cuda:0" if device.startswith("cuda") else device, suite.overrides + every): job
-                   for job in todo}
+                               run_device, suite.overrides + list(overrides)): job for job in todo}
         with Bar(len(pending), f"suite {suite.name}", unit="sequence", enabled=progress) as bar:
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)

@@ -20,8 +20,10 @@ from d2gslam_warp.io.trajectory import write_text_atomic
 
 OURS = "d2gslam-warp (this run)"
 """The row of this suite's runs in ``results.md``."""
-COLUMNS = ["sequence", "dataset_key", "status", "frames", "ate_rmse_cm", "frame_ms", "render_psnr_db",
-           "mask_iou", "tracking_failures", "error"]
+PAPER = "D2GSLAM"
+"""The paper's own row in ``published.json``."""
+COLUMNS = ["sequence", "dataset_key", "status", "frames", "ate_rmse_cm", "paper_ate_rmse_cm", "frame_ms",
+           "render_psnr_db", "mask_iou", "tracking_failures", "wall_s", "error"]
 """The columns of ``results.csv`` (and the fields of each row in ``results.json``)."""
 
 
@@ -30,12 +32,15 @@ def published() -> dict:
     return json.loads(resources.files("d2gslam_warp.bench").joinpath("published.json").read_text(encoding="utf-8"))
 
 
-def result_row(suite: Suite, outcome: Outcome, out: Path) -> dict:
-    """The row of one sequence: its metrics when it finished, its error when it failed."""
+def result_row(suite: Suite, outcome: Outcome, out: Path, numbers: dict) -> dict:
+    """The row of one sequence: its metrics when it finished, its error when it failed, and the
+    D2GSLAM paper's ATE of the same sequence (None where it has none)."""
     job = next(j for j in suite.jobs if j.name == outcome.name)
+    key = f"{job.entry.dataset}/{job.entry.folder}" if job.entry is not None else None
     row = dict.fromkeys(COLUMNS)
-    row.update({"sequence": outcome.name, "status": outcome.status, "error": outcome.error or None,
-                "dataset_key": f"{job.entry.dataset}/{job.entry.folder}" if job.entry is not None else None})
+    row.update({"sequence": outcome.name, "status": outcome.status, "error": outcome.error or None, "dataset_key": key,
+                "wall_s": outcome.seconds if outcome.status != "skipped" else None,
+                "paper_ate_rmse_cm": numbers["ate_rmse_cm"].get(key or "", {}).get(PAPER)})
     metrics_path = out / outcome.name / "metrics.json"
     if outcome.status != "failed" and metrics_path.is_file():
         m = json.loads(metrics_path.read_text(encoding="utf-8"))
@@ -66,10 +71,11 @@ def markdown(suite: Suite, rows: list[dict], numbers: dict) -> str:
         lines.append(f"| {method} | " + " | ".join(number(values.get(n)) for n in names) + f" | {mean} |")
     lines += ["", "Sources of the published rows:", ""]
     lines += [f"- {method}: {numbers['sources'][method]}" for method in ate if method in numbers["sources"]]
-    lines += ["", "| sequence | status | frames | ATE cm | ms per frame | PSNR dB | mask IoU | tracking failures |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| sequence | status | frames | ATE cm | paper's ATE cm | ms per frame | PSNR dB | mask IoU | "
+              "tracking failures |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['sequence']} | {r['status']} | {r['frames'] or '--'} | {number(r['ate_rmse_cm'], 2)} | "
+                     f"{number(r['paper_ate_rmse_cm'])} | "
                      f"{number(r['frame_ms'], 0)} | {number(r['render_psnr_db'])} | {number(r['mask_iou'], 3)} | "
                      f"{'--' if r['tracking_failures'] is None else r['tracking_failures']} |")
     failed = [r for r in rows if r["status"] == "failed"]
@@ -80,8 +86,8 @@ def markdown(suite: Suite, rows: list[dict], numbers: dict) -> str:
 
 def write_results(suite: Suite, outcomes: list[Outcome], out: Path) -> list[dict]:
     """Write ``results.json``, ``results.csv`` and ``results.md`` into ``out``; returns the rows."""
-    rows = [result_row(suite, o, out) for o in outcomes]
     numbers = published()
+    rows = [result_row(suite, o, out, numbers) for o in outcomes]
     write_text_atomic(out / "results.json", json_text({"suite": suite.name, "rows": rows,
                                                        "published": {r["sequence"]: numbers["ate_rmse_cm"].get(
                                                            r["dataset_key"] or "", {}) for r in rows},

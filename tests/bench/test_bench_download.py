@@ -6,6 +6,7 @@ import hashlib
 import json
 import tarfile
 import threading
+import zipfile
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
@@ -157,6 +158,27 @@ def test_the_recorded_checksum_is_checked_afterwards(server, archive, tmp_path):
     result = download(server, tmp_path / "data")
     assert_one_line_error(result, "SHA-256 is not the one recorded", "datasets.lock.json")
     assert not (tmp_path / "data" / "tum" / FOLDER).exists()
+
+
+def test_a_bonn_zip_unpacks_and_a_corrupt_member_is_refused(server, make_tum_folder, tmp_path):
+    """Bonn's archives are zip files; the reader uses Bonn's 640x480 camera, so the frames are 640x480."""
+    folder = make_tum_folder(name="rgbd_bonn_balloon", size=(640, 480), intrinsics=False)
+    path = tmp_path / "made.zip"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zipped:
+        for file in sorted(folder.rglob("*")):
+            zipped.write(file, Path("rgbd_bonn_balloon") / file.relative_to(folder))
+    good = path.read_bytes()
+    at = good.index(b"rgbd_bonn_balloon/depth.txt") + 200  # inside that member's compressed data
+    server.files["rgbd_bonn_balloon.zip"] = good[:at] + bytes([good[at] ^ 0xFF]) + good[at + 1:]
+    bad = d2gslam("download", "bonn", "balloon", "--root", tmp_path / "data", "--base-url", server.url, "--quiet")
+    assert_one_line_error(bad, "rgbd_bonn_balloon.zip", "cannot unpack it")
+    assert not (tmp_path / "data" / "bonn" / "rgbd_bonn_balloon").exists()
+    server.files["rgbd_bonn_balloon.zip"] = good
+    result = d2gslam("download", "bonn", "rgbd_bonn_balloon", "--root", tmp_path / "data", "--base-url", server.url,
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "--config configs/bonn.yaml" in result.stdout
+    assert (tmp_path / "data" / "bonn" / "rgbd_bonn_balloon" / "rgb.txt").is_file()
 
 
 def test_names_and_missing_extras_are_one_line(server, tmp_path, monkeypatch):

@@ -4,6 +4,7 @@ finished two, and tables that hold what the run directories' metrics.json hold."
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -60,6 +61,8 @@ def test_a_suite_runs_reports_the_failure_and_resumes(suite_file, tmp_path):
     assert f"| {OURS} | {rows['local']['ate_rmse_cm']:.1f} | {rows[NAMED]['ate_rmse_cm']:.1f} | -- |" in md
     assert f"| D2GSLAM | -- | {paper:.1f} | -- |" in md and "D2GSLAM paper" in md
     assert results["published"][NAMED]["D2GSLAM"] == paper == 1.4
+    assert rows[NAMED]["paper_ate_rmse_cm"] == 1.4 and rows["local"]["paper_ate_rmse_cm"] is None
+    assert table[1]["paper_ate_rmse_cm"] == "1.4"
 
     again = d2gslam("suite", suite_file, "--out", out, "--num-cpus", "2", "--quiet")
     assert again.returncode == 1
@@ -69,11 +72,41 @@ def test_a_suite_runs_reports_the_failure_and_resumes(suite_file, tmp_path):
     assert rerun["local"]["ate_rmse_cm"] == rows["local"]["ate_rmse_cm"]
 
 
-def test_suite_input_errors_are_one_line(suite_file, tmp_path):
+def test_suite_input_errors_are_one_line(suite_file, tmp_path, monkeypatch):
     assert_one_line_error(d2gslam("suite", "tum-dinamic", "--out", tmp_path / "o"), "neither a built-in suite")
     bad = tmp_path / "bad.yaml"
     bad.write_text("sequences:\n  - {data: x, colour: red}\n")
     assert_one_line_error(d2gslam("suite", bad, "--out", tmp_path / "o"), "sequences[0]", "colour")
     assert_one_line_error(d2gslam("suite", suite_file, "--out", tmp_path / "o", "--set", "nope=1"), "nope")
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert_one_line_error(d2gslam("suite", suite_file, "--out", tmp_path / "o"), "ray is not installed", ".[suite]")
+    monkeypatch.undo()
     missing = d2gslam("suite", "tum-static", "--out", tmp_path / "o", "--root", tmp_path / "none", "--quiet")
     assert missing.returncode == 1 and "not downloaded (d2gslam download tum fr1/xyz" in missing.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_run_ends_with_the_worker_that_started_it():
+    """A process started with ``end_with_parent`` is ended when its parent is killed (as a suite's
+    runs are when Ray's workers go with Ctrl-C)."""
+    import subprocess
+    import time
+
+    code = ("import subprocess, sys; from d2gslam_warp.bench.suite import end_with_parent; "
+            "p = subprocess.Popen(['sleep', '60'], preexec_fn=end_with_parent); print(p.pid, flush=True); "
+            "import time; time.sleep(60)")
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 10
+    state = "running"
+    while time.monotonic() < deadline:
+        try:
+            state = next(line.split()[1] for line in open(f"/proc/{child}/status") if line.startswith("State"))
+        except FileNotFoundError:
+            state = "gone"
+        if state in ("gone", "Z"):  # ended (a zombie where nothing reaps orphans)
+            break
+        time.sleep(0.1)
+    assert state in ("gone", "Z"), state
