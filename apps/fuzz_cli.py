@@ -7,8 +7,9 @@ nan/inf, map files read back with numpy). The cases are generated from a small v
 frames, ``d2gslam generate``) and a valid run directory made from it, by breaking one thing at a
 time: image lists, intrinsics, ground truth, configs and ``--set`` values, numeric options of
 every subcommand, the files of a run directory read by ``render``, ``mesh`` and ``view``, output
-paths, trajectories for ``eval``, and degenerate sequences that do run (all black, no depth, a
-camera that never moves).
+paths, trajectories for ``eval``, degenerate sequences that do run (all black, no depth, a
+camera that never moves), and ``download`` / ``suite`` with bad names, folders, servers, suite
+files and options.
 
 Prints one line per failing case and a table (class, cases, result), and writes every case's
 outcome as JSON.
@@ -525,10 +526,47 @@ def degenerate_cases(seq: Path) -> list[Case]:
             Case("degenerate", "stationary_camera", stationary)]
 
 
+def benchmark_cases(seq: Path) -> list[Case]:
+    """``download`` and ``suite`` with bad names, folders, servers, suite files and options."""
+    def suite_file(text: str | bytes):
+        def make(folder):
+            path = folder / "suite.yaml"
+            (path.write_bytes if isinstance(text, bytes) else path.write_text)(text)
+            return ["suite", path, "--out", folder / "out", "--quiet"]
+        return make
+
+    def a_file(folder):
+        (folder / "taken").write_text("x")
+        return folder / "taken"
+
+    return [Case("benchmarks", "download an unknown dataset", lambda f: ["download", "kitti", "00", "--root", f]),
+            Case("benchmarks", "download an unknown sequence", lambda f: ["download", "tum", "walkin", "--root", f]),
+            Case("benchmarks", "download an ambiguous name", lambda f: ["download", "bonn", "", "--root", f]),
+            Case("benchmarks", "download --root a file", lambda f: ["download", "tum", "fr1/xyz", "--root",
+                                                                    a_file(f), "--quiet"]),
+            Case("benchmarks", "download from no server", lambda f: ["download", "tum", "fr1/xyz", "--root", f / "r",
+                                                                     "--base-url", "http://127.0.0.1:1", "--quiet"]),
+            Case("benchmarks", "download from a malformed URL", lambda f: ["download", "tum", "fr1/xyz", "--root",
+                                                                           f / "r", "--base-url", "::", "--quiet"]),
+            Case("benchmarks", "suite unknown", lambda f: ["suite", "tum-dinamic", "--out", f / "out"]),
+            Case("benchmarks", "suite file not YAML", suite_file("sequences: [\n")),
+            Case("benchmarks", "suite file not UTF-8", suite_file(b"sequences:\n  - {data: \xff}\n")),
+            Case("benchmarks", "suite file without sequences", suite_file("root: x\n")),
+            Case("benchmarks", "suite file with an unknown key",
+                 suite_file(f"sequences:\n  - {{data: {seq}}}\nfoo: 1\n")),
+            Case("benchmarks", "suite file with a bad set",
+                 suite_file(f"set: [nope=1]\nsequences:\n  - {{data: {seq}}}\n")),
+            Case("benchmarks", "suite --out a file", lambda f: ["suite", "tum-dynamic", "--out", a_file(f)]),
+            Case("benchmarks", "suite --num-cpus 0", lambda f: ["suite", "tum-dynamic", "--out", f / "o", "--num-cpus",
+                                                                "0"]),
+            Case("benchmarks", "suite --set without =", lambda f: ["suite", "tum-dynamic", "--out", f / "o", "--set",
+                                                                   "tracking.iterations"])]
+
+
 def all_cases(seq: Path, run: Path) -> list[Case]:
     return (list_cases(seq) + image_cases(seq) + intrinsics_cases(seq) + groundtruth_cases(seq) + config_cases(seq)
             + option_cases(seq, run) + run_dir_cases(run) + output_cases(seq, run) + eval_cases(seq, run)
-            + degenerate_cases(seq))
+            + degenerate_cases(seq) + benchmark_cases(seq))
 
 
 def fuzz(args: argparse.Namespace) -> dict:

@@ -211,7 +211,7 @@ def cmd_download(args: argparse.Namespace) -> int:
 
 
 def cmd_suite(args: argparse.Namespace) -> int:
-    from d2gslam_warp.bench.download import require
+    from d2gslam_warp.bench.download import make_folder, require
     from d2gslam_warp.bench.suite import load_suite, run_suite
     from d2gslam_warp.bench.tables import write_results
     from d2gslam_warp.config import load_config
@@ -219,11 +219,12 @@ def cmd_suite(args: argparse.Namespace) -> int:
 
     require("ray")
     check_device(args.device, "--device")
-    load_config(None, args.set)  # a bad --set is one line before anything runs
     suite = load_suite(args.suite, Path(args.root))
+    load_config(None, suite.overrides + args.set)  # a bad assignment is one line before anything runs
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: is a file, not a folder")
+    make_folder(out, "--out")
     outcomes = run_suite(suite, out, args.device, args.ray, args.set, fetch=args.download, progress=not args.quiet,
                          num_cpus=args.num_cpus)
     rows = write_results(suite, outcomes, out)

@@ -50,6 +50,14 @@ def require(module: str):
         raise InputError(f"{module} is not installed; {SUITE_EXTRA}") from None
 
 
+def make_folder(path: Path, option: str) -> None:
+    """Create ``path`` (and its parents), or say in one line why it cannot be (``option`` names it)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{option} {path}: cannot make this folder ({exc.strerror})") from None
+
+
 def sha256_of(path: Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
@@ -179,6 +187,7 @@ def download(entry: Entry, root: str | os.PathLike, base_url: str | None = None,
     from d2gslam_warp.data.open import open_sequence
 
     root = Path(root)
+    make_folder(root, "--root")
     folder = root / entry.dataset / entry.folder
     if folder.is_dir():
         if (root / "archives" / entry.archive_name).is_file():

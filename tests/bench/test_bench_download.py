@@ -183,5 +183,8 @@ def test_a_bonn_zip_unpacks_and_a_corrupt_member_is_refused(server, make_tum_fol
 
 def test_names_and_missing_extras_are_one_line(server, tmp_path, monkeypatch):
     assert_one_line_error(d2gslam("download", "tum", "fr3/walking_xzy", "--root", tmp_path), "did you mean")
+    (tmp_path / "a_file").write_text("x")
+    assert_one_line_error(download(server, tmp_path / "a_file"), "--root", "cannot make this folder")
+    assert_one_line_error(download(server, tmp_path / "data", "--base-url", "notaurl"), "download failed")
     monkeypatch.setitem(__import__("sys").modules, "pooch", None)
     assert_one_line_error(download(server, tmp_path / "data"), "pooch is not installed", ".[suite]")

@@ -78,6 +78,9 @@ def test_suite_input_errors_are_one_line(suite_file, tmp_path, monkeypatch):
     bad.write_text("sequences:\n  - {data: x, colour: red}\n")
     assert_one_line_error(d2gslam("suite", bad, "--out", tmp_path / "o"), "sequences[0]", "colour")
     assert_one_line_error(d2gslam("suite", suite_file, "--out", tmp_path / "o", "--set", "nope=1"), "nope")
+    (tmp_path / "a_file").write_text("x")
+    assert_one_line_error(d2gslam("suite", suite_file, "--out", tmp_path / "a_file" / "o"), "--out",
+                          "cannot make this folder")
     monkeypatch.setitem(sys.modules, "ray", None)
     assert_one_line_error(d2gslam("suite", suite_file, "--out", tmp_path / "o"), "ray is not installed", ".[suite]")
     monkeypatch.undo()
