@@ -111,9 +111,14 @@ def read_lock(root: Path) -> dict:
     if not path.is_file():
         return {}
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        lock = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: not a lock file written by 'd2gslam download' ({exc})") from None
+    if not isinstance(lock, dict) or not all(isinstance(v, dict) and isinstance(v.get("sha256"), str)
+                                             for v in lock.values()):
+        raise InputError(f"{path}: not a lock file written by 'd2gslam download' (expected an entry with a "
+                         "'sha256' per archive)")
+    return lock
 
 
 def fetch_archive(entry: Entry, root: Path, base_url: str | None, progress: bool) -> Path:
@@ -134,10 +139,10 @@ def fetch_archive(entry: Entry, root: Path, base_url: str | None, progress: bool
         path = store.fetch(entry.archive_name, downloader=downloader)
     except requests.exceptions.RequestException as exc:
         raise InputError(f"{url}: download failed ({exc}); run the same command again to resume it") from None
-    except ValueError as exc:  # pooch: the hash does not match the recorded one
-        raise InputError(f"{archives / entry.archive_name}: its SHA-256 is not the one recorded in "
-                         f"{root / LOCK_NAME} ({str(exc).splitlines()[0]}); remove the archive to fetch it again"
-                         ) from None
+    except ValueError:  # pooch: the hash does not match the recorded one
+        raise InputError(f"{url}: the archive's SHA-256 is not the one recorded in {root / LOCK_NAME} at its first "
+                         f"download (the server's copy changed, or the transfer was corrupted); run again, or delete "
+                         f"the entry {entry.archive_name!r} there to accept the new archive") from None
     return Path(path)
 
 

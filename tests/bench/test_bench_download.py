@@ -156,8 +156,10 @@ def test_the_recorded_checksum_is_checked_afterwards(server, archive, tmp_path):
 
     shutil.rmtree(tmp_path / "data" / "tum" / FOLDER)
     result = download(server, tmp_path / "data")
-    assert_one_line_error(result, "SHA-256 is not the one recorded", "datasets.lock.json")
+    assert_one_line_error(result, "SHA-256 is not the one recorded", "datasets.lock.json", f"{FOLDER}.tgz")
     assert not (tmp_path / "data" / "tum" / FOLDER).exists()
+    (tmp_path / "data" / "datasets.lock.json").write_text("[1, 2]")
+    assert_one_line_error(download(server, tmp_path / "data"), "datasets.lock.json", "not a lock file")
 
 
 def test_a_bonn_zip_unpacks_and_a_corrupt_member_is_refused(server, make_tum_folder, tmp_path):
