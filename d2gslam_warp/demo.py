@@ -55,16 +55,11 @@ def demo_folder(out: Path | None) -> Path:
     (``d2gslam_demo_2``, ...) that does not exist."""
     if out is not None:
         return out
-    candidate, number = DEFAULT_OUT, 1
-    while candidate.exists():
-        number += 1
-        candidate = DEFAULT_OUT.with_name(f"{DEFAULT_OUT.name}_{number}")
-    return candidate
+    return next_free(DEFAULT_OUT) if DEFAULT_OUT.exists() else DEFAULT_OUT
 
 
 def next_free(out: Path) -> Path:
-    """The first of ``out_2``, ``out_3``, ... that does not exist (for the message that refuses a
-    folder holding files)."""
+    """The first of ``out_2``, ``out_3``, ... that does not exist."""
     number = 2
     while out.with_name(f"{out.name}_{number}").exists():
         number += 1

@@ -37,9 +37,8 @@ class Bar:
         self._total, self._desc, self._unit, self._enabled = total, desc, unit, enabled
         self._done, self._postfix = 0, ""
         self._start = self._last_line = time.perf_counter()
-        self._tty = sys.stderr.isatty()
         self._bar = (tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=True)
-                     if self._tty and enabled else None)
+                     if enabled and sys.stderr.isatty() else None)
         if self._bar is None and enabled:
             self._write(0.0)
 
@@ -95,21 +94,16 @@ def track(items: Iterable[T], total: int, desc: str, enabled: bool = True,
         status: optional text shown after the rate, asked for after each step (e.g. losses).
         unit: what one item is.
     """
-    if not enabled:
-        yield from items
-        return
-    with Bar(total, desc, unit) as bar:
+    with Bar(total, desc, unit, enabled) as bar:
         for item in items:
             yield item
-            bar.step(status() if status is not None else None)
+            bar.step(status() if status is not None and enabled else None)
 
 
 def single_step(work: Callable[[], T], desc: str, enabled: bool = True) -> T:
     """``work()`` under a bar of one step (for long work that cannot count its parts: the bar
     says it started and, at the end, how long it took)."""
-    if not enabled:
-        return work()
-    with Bar(1, desc, unit="pass") as bar:
+    with Bar(1, desc, unit="pass", enabled=enabled) as bar:
         result = work()
         bar.step()
     return result

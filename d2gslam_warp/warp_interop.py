@@ -93,9 +93,10 @@ def warp_capture(device: torch.device):
         wp.capture_end(stream=stream)
 
 
-def kernel_modules() -> list["wp.Module"]:
+@functools.cache
+def kernel_modules() -> tuple["wp.Module", ...]:
     """Import every module of ``d2gslam_warp.kernels`` and return the Warp modules among them (those
-    that define a kernel, function or struct), in import order."""
+    that define a kernel, function or struct), in import order (found once per process)."""
     package = importlib.import_module("d2gslam_warp.kernels")
     found = {}
     for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
@@ -103,7 +104,7 @@ def kernel_modules() -> list["wp.Module"]:
             module = getattr(value, "module", None)
             if isinstance(module, wp.Module) and module.name == info.name:
                 found[info.name] = module
-    return list(found.values())
+    return tuple(found.values())
 
 
 def load_kernels(device: torch.device, loaded: Callable[[str], None] | None = None) -> list[str]:

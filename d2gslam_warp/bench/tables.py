@@ -32,6 +32,12 @@ def published() -> dict:
     return json.loads(resources.files("d2gslam_warp.bench").joinpath("published.json").read_text(encoding="utf-8"))
 
 
+def published_for(numbers: dict, key: str | None) -> dict[str, float]:
+    """The published ATE [cm] of the sequence ``key`` (``tum/<folder>``) by method; empty for a
+    sequence given by folder or one no source has."""
+    return numbers["ate_rmse_cm"].get(key or "", {})
+
+
 def result_row(suite: Suite, outcome: Outcome, out: Path, numbers: dict) -> dict:
     """The row of one sequence: its metrics when it finished, its error when it failed, and the
     D2GSLAM paper's ATE of the same sequence (None where it has none)."""
@@ -40,7 +46,7 @@ def result_row(suite: Suite, outcome: Outcome, out: Path, numbers: dict) -> dict
     row = dict.fromkeys(COLUMNS)
     row.update({"sequence": outcome.name, "status": outcome.status, "error": outcome.error or None, "dataset_key": key,
                 "wall_s": outcome.seconds if outcome.status != "skipped" else None,
-                "paper_ate_rmse_cm": numbers["ate_rmse_cm"].get(key or "", {}).get(PAPER)})
+                "paper_ate_rmse_cm": published_for(numbers, key).get(PAPER)})
     metrics_path = out / outcome.name / "metrics.json"
     if outcome.status != "failed" and metrics_path.is_file():
         m = json.loads(metrics_path.read_text(encoding="utf-8"))
@@ -61,7 +67,7 @@ def markdown(suite: Suite, rows: list[dict], numbers: dict) -> str:
     names = [r["sequence"] for r in rows]
     ate = {OURS: {r["sequence"]: r["ate_rmse_cm"] for r in rows}}
     for r in rows:
-        for method, value in numbers["ate_rmse_cm"].get(r["dataset_key"] or "", {}).items():
+        for method, value in published_for(numbers, r["dataset_key"]).items():
             ate.setdefault(method, {})[r["sequence"]] = value
     lines = [f"# Suite {suite.name}: ATE RMSE [cm]", "",
              "| method | " + " | ".join(names) + " | mean (sequences) |", "|---" * (len(names) + 2) + "|"]
@@ -89,8 +95,8 @@ def write_results(suite: Suite, outcomes: list[Outcome], out: Path) -> list[dict
     numbers = published()
     rows = [result_row(suite, o, out, numbers) for o in outcomes]
     write_text_atomic(out / "results.json", json_text({"suite": suite.name, "rows": rows,
-                                                       "published": {r["sequence"]: numbers["ate_rmse_cm"].get(
-                                                           r["dataset_key"] or "", {}) for r in rows},
+                                                       "published": {r["sequence"]: published_for(
+                                                           numbers, r["dataset_key"]) for r in rows},
                                                        "sources": numbers["sources"]}))
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=COLUMNS, lineterminator="\n")
